@@ -34,6 +34,11 @@ def main() -> int:
                          " to mix into training")
     ap.add_argument("--mp-repeat", type=int, default=4,
                     help="how many times each MediaPipe window is repeated in the training set")
+    ap.add_argument("--mp-val-dir", nargs="*", default=[],
+                    help="MediaPipe-read rendered streams of validation signers (40..43) to add to "
+                         "the validation set, so early stopping also watches rendered video")
+    ap.add_argument("--init", help="fine-tune from this checkpoint instead of a fresh model")
+    ap.add_argument("--lr", type=float, default=2e-3, help="peak learning rate")
     args = ap.parse_args()
 
     from signvla.recognition.augment import AugmentConfig
@@ -55,18 +60,27 @@ def main() -> int:
         print(f"{len(mp)} windows from {len(args.mp_dir)} MediaPipe stream folder(s), "
               f"x{args.mp_repeat}", file=sys.stderr)
         train = merge_clips([train] + [mp] * max(1, args.mp_repeat))
+    if args.mp_val_dir:
+        from signvla.recognition.data import merge_clips
+        from signvla.recognition.streamdata import mediapipe_stream_clipset
+
+        mv = mediapipe_stream_clipset(vocab, args.mp_val_dir, config=wcfg)
+        val = merge_clips([val, mv])
     print(f"{len(train)} training windows, {len(val)} validation windows", file=sys.stderr)
     # No temporal crops: a window's end is what its label is about.
     aug = AugmentConfig(crop_p=0.0, mirror_p=0.0, swap_p=0.1, hand_drop_p=0.2)
     cfg = TrainConfig(hidden=args.hidden, epochs=args.epochs, patience=4, augment=aug,
-                      seed=args.seed)
+                      seed=args.seed, lr=args.lr)
     meta = {"synthetic": True, "live": True, "streams": args.streams,
             "window_labels": wcfg.__dict__, "noise": args.noise,
             "recipe": "scripts/train_live_model.py"}
     data_id = (f"live-{args.vocab}-{args.streams}-{args.val_streams}-{args.seed}-{args.noise}"
-               f"-mp{len(args.mp_dir)}x{args.mp_repeat}")
+               f"-mp{len(args.mp_dir)}x{args.mp_repeat}-mpval{len(args.mp_val_dir)}")
     meta["mediapipe_streams"] = [str(d) for d in args.mp_dir]
-    res = fit(train, val, vocab, cfg, args.out, data_id=data_id, meta=meta)
+    meta["mediapipe_val_streams"] = [str(d) for d in args.mp_val_dir]
+    if args.init:
+        meta["fine_tuned_from"] = str(args.init)
+    res = fit(train, val, vocab, cfg, args.out, data_id=data_id, meta=meta, init=args.init)
     print(res.metrics if hasattr(res, "metrics") else res, file=sys.stderr)
     return 0
 

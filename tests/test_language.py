@@ -16,6 +16,7 @@ from signvla.language.spelling import (
     edit_distance,
     match_spelling,
     spelling_cost,
+    tolerance,
 )
 from signvla.language.templates import render
 from signvla.vocab import ALPHABET, COMMAND_SIGNS
@@ -258,7 +259,7 @@ REJECT = [
     ("object", "STOP", "control", ["STOP"]),
     ("object", "BUTTER BASKET", "syntax", ["starts with an action", "BUTTER"]),
     ("object", "PICK BUTTER LEFT", "syntax", ["after 'PICK BUTTER'", "LEFT"]),
-    ("object", "PICK BUTTER PUT IN BASKET BASKET", "unknown_object", ["basket basket"]),
+    ("object", "PICK BUTTER PUT IN BASKET BUTTER", "unknown_object", ["basket butter"]),
     ("object", "PICK IN BASKET", "syntax", ["the object", "IN"]),
     ("object", "PICK SAUCE BASKET", "ambiguous", ["bbq sauce", "tomato sauce"]),
     ("object", "PICK PHONE BASKET", "unknown_object", ["phone", "scene 'object'"]),
@@ -268,7 +269,7 @@ REJECT = [
     ("object", "PICK BUTTER PUT ON BASKET", "no_task", ["puts the butter on the basket",
                                                         LIBERO_OBJECT[6]]),
     ("object", "PICK BASKET PUT IN BUTTER", "no_task", ["basket"]),
-    ("object", "PICK BASKET BASKET", "no_task", ["itself"]),
+    ("object", "PICK BASKET PUT IN BASKET", "no_task", ["itself"]),
     ("object", "MOVE MILK LEFT", "no_task", ["moves the milk left"]),
     ("goal", "MOVE CUP LEFT", "no_task", ["moves the cup left", "put the cup in the box"]),
     ("goal", "PUT BOWL IN PLATE", "no_task", ["puts the bowl in the plate"]),
@@ -323,6 +324,18 @@ def test_lexer_groups_letters_into_words():
         ("rel", "in", False), ("noun", "basket", False)]
 
 
+def test_a_word_sign_committed_twice_in_a_row_counts_once_but_letters_do_not():
+    toks, bad = lex(g("PICK PICK MILK MILK PUT IN IN BASKET"))
+    assert bad is None
+    assert [t.value for t in toks] == ["PICK", "milk", "PUT", "in", "basket"]
+    assert [t.value for t in lex(g("PICK B B Q"))[0]] == ["PICK", "bbq"]
+    # Only adjacent repeats: a sign that comes back later is a new word.
+    assert [t.value for t in lex(g("PUT BOWL ON PLATE PUT"))[0]] == [
+        "PUT", "bowl", "on", "plate", "PUT"]
+    assert translate(g("PICK MILK MILK PUT IN BASKET"), "object").instruction == \
+        LIBERO_OBJECT[7]
+
+
 def test_grammar_translator_is_a_translator():
     assert isinstance(GrammarTranslator("goal"), Translator)
 
@@ -363,7 +376,10 @@ def test_spelling_primitives():
     assert spelling_cost("ketchp", "ketchup") == 1  # missing letter
     assert spelling_cost("kettchup", "ketchup") == 1  # extra letter
     assert spelling_cost("ketcup", "ketchup") == 1
-    assert spelling_cost("kecup", "ketchup") is None  # two errors
+    assert spelling_cost("kecup", "ketchup") is None  # two errors in a 7-letter word
+    assert spelling_cost("alphabtsou", "alphabetsoup") == 2  # 12 letters tolerate two
+    assert spelling_cost("alphbtsou", "alphabetsoup") is None  # three do not
+    assert [tolerance(w) for w in ("oj", "box", "milk", "ketchup", "orangejuice")] == [0, 0, 1, 1, 2]
     assert spelling_cost("bq", "bbq") == 0  # doubles may be signed once
     assert spelling_cost("bbx", "bbq") is None  # short words: exact only
     assert spelling_cost("o", "oj") is None
@@ -378,6 +394,8 @@ def test_spelling_primitives():
     ("bbqsauce", "object", ("bbq", "sauce")),
     ("alphabetsoup", "object", ("alphabet", "soup")),
     ("alphabetsoop", "object", ("alphabet", "soup")),
+    ("alphabtsou", "object", ("alphabet", "soup")),
+    ("chocolatpuding", "object", ("chocolate", "pudding")),
     ("stove", "libero_goal", ("stove",)),
     ("stov", "libero_goal", ("stove",)),
     ("topdrawer", "libero_goal", ("top", "drawer")),

@@ -88,3 +88,28 @@ def test_stream_cli_json_on_rendered_video(tmp_path):
     assert {"landmarks", "features", "model", "buffer"} <= set(summary["timing"])
     assert summary["timing"]["landmarks"]["count"] == len(st.frames)
     assert (tmp_path / "annotated.mp4").stat().st_size > 0
+
+
+@pytest.mark.slow
+@pytest.mark.mediapipe
+def test_stream_cli_reads_a_rendered_multi_sign_command(tmp_path):
+    """Issue 5's end-to-end criterion: a rendered SYNTHETIC-signer video of a whole command with
+    idle gaps (held-out signer 100), read by the real MediaPipe through `signvla stream --json`,
+    commits the signed glosses in order and the translator yields LIBERO's instruction."""
+    from signvla.data.synth import generate_stream, write_mp4
+
+    signed = "PICK BUTTER PUT IN BASKET YES"
+    st = generate_stream(signed, signer=100, seed=0, render=True)
+    clip = write_mp4(st.frames, tmp_path / "command.mp4", st.truth.fps)
+    r = subprocess.run([sys.executable, "-m", "signvla.cli", "stream", "--source", str(clip),
+                        "--headless", "--json", "--scene", "object"],
+                       capture_output=True, text=True, timeout=900,
+                       env={"PYTHONPATH": str(REPO / "src"), "SIGNVLA_NO_PROGRESS": "1",
+                            "PATH": "/usr/bin:/bin", "MUJOCO_GL": "egl"})
+    assert r.returncode == 0, r.stderr[-2000:]
+    *commits, summary = [json.loads(x) for x in r.stdout.strip().splitlines()]
+    assert summary["glosses"] == signed.split(), (summary["glosses"], st.sign_segments())
+    assert summary["instruction"] == "pick up the butter and place it in the basket"
+    # Each commit lands inside or just after its sign (30 fps frames).
+    for c, seg in zip(commits, st.sign_segments(), strict=True):
+        assert seg["start"] <= c["frame"] <= seg["end"] + 30, (c, seg)

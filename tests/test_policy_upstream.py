@@ -5,6 +5,7 @@ reason, when those packages are absent."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -65,10 +66,9 @@ def test_our_openpi_client_against_upstream_websocket_policy_server():
         loop = asyncio.new_event_loop()
         loop_box["loop"] = loop
         loop_box["task"] = loop.create_task(server.run())
-        try:
+        # The server task is cancelled at teardown; whatever it raises then is expected.
+        with contextlib.suppress(BaseException):
             loop.run_until_complete(loop_box["task"])
-        except BaseException:
-            pass
 
     t = threading.Thread(target=run, daemon=True)
     t.start()

@@ -45,7 +45,7 @@ class Sample:
 
     def to_row(self) -> dict[str, str]:
         return dict(zip(COLUMNS, (self.participant, self.video, self.gloss, self.asl_lex,
-                                  self.split, self.landmarks)))
+                                  self.split, self.landmarks), strict=True))
 
 
 class SignDataset:

@@ -49,6 +49,9 @@ def add_synth_args(p: argparse.ArgumentParser) -> None:
                    help="render the command lexicon and measure the real MediaPipe on it")
     p.add_argument("--check-stride", type=int, default=1,
                    help="score every N-th frame in --check-render (all frames are still tracked)")
+    p.add_argument("--min-tracking-confidence", type=float, default=0.5, metavar="P",
+                   help="MediaPipe's tracking threshold in --check-render (default 0.5, MediaPipe's "
+                        "own default; SignVLA's extractor runs at 0.3)")
 
 
 def _stream(args, root: Path) -> dict:
@@ -90,13 +93,17 @@ def _check(args, root: Path) -> dict:
     n = args.signers or 2
     summary = check_render(list(COMMAND_SIGNS), list(range(n)), seed=args.seed, reps=args.reps,
                            stride=max(1, args.check_stride),
+                           min_tracking_confidence=args.min_tracking_confidence,
                            progress=lambda it: progress(it, desc="render check"))
     table = format_table(summary)
     from signvla.data.synth.dataset import _atomic_text
 
     _atomic_text(root / "render_check.txt", table + "\n")
     _atomic_text(root / "render_check.json", json.dumps({"synthetic": True, "signers": n,
-                                                        "seed": args.seed, **summary}, indent=1))
+                                                        "seed": args.seed,
+                                                        "min_tracking_confidence":
+                                                            args.min_tracking_confidence,
+                                                        **summary}, indent=1))
     info(table)
     out = {"out": str(root), "overall": summary["overall"], "files": ["render_check.txt", "render_check.json"]}
     if not summary["overall"]["meets_targets"]:

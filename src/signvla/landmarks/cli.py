@@ -277,8 +277,8 @@ def add_extract_args(p: argparse.ArgumentParser) -> None:
                    help="0 (lite) or 1 (full, default); Holistic also 2 (heavy)")
     p.add_argument("--min-detection-confidence", type=float, default=0.5, metavar="P",
                    help="palm/pose detector threshold (default 0.5)")
-    p.add_argument("--min-tracking-confidence", type=float, default=0.5, metavar="P",
-                   help="below this the detector runs again instead of tracking (default 0.5)")
+    p.add_argument("--min-tracking-confidence", type=float, default=0.3, metavar="P",
+                   help="below this the detector runs again instead of tracking (default 0.3)")
     p.add_argument("--static-image-mode", action="store_true",
                    help="detect on every frame instead of tracking (slower; for unrelated images)")
     p.add_argument("--max-frames", type=int, metavar="N",

@@ -82,7 +82,11 @@ class ExtractorConfig:
     mirrored: bool = False  # True if frames are selfie-mirrored (flipped left-right)
     model_complexity: int = 1  # legacy solutions: 0 (lite) or 1 (full); holistic also 2
     min_detection_confidence: float = 0.5  # palm/pose detector threshold in [0, 1]
-    min_tracking_confidence: float = 0.5  # below this the detector re-runs, in [0, 1]
+    # Hand-presence score below which a tracked hand is dropped and the palm detector re-runs,
+    # in [0, 1]. 0.3, not MediaPipe's 0.5: signing moves fast and makes self-occluding shapes
+    # (fists, flat-O) whose presence score dips, and a dropped hand costs frames of zeros until
+    # re-detection (docs/landmarks.md has the measurement).
+    min_tracking_confidence: float = 0.3
     static_image_mode: bool = False  # True: detect on every frame (no tracking); slower
     max_num_hands: int = 2  # hands to look for (the 544-d features use two)
     task_model: str = ""  # path to a HandLandmarker .task file; required for kind="tasks"

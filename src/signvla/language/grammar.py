@@ -69,7 +69,12 @@ class Token:
 
 
 def lex(glosses: Sequence[str]) -> tuple[list[Token], Rejection | None]:
-    """Glosses -> tokens; unknown and control glosses give a rejection."""
+    """Glosses -> tokens; unknown and control glosses give a rejection.
+
+    A word sign repeated right after itself counts once (``PICK MILK MILK`` = ``PICK MILK``):
+    many ASL nouns are made with a repeated movement (MILK squeezes twice), so a streaming
+    recogniser may commit them twice, and no command in the catalog repeats a word. Repeated
+    letters are kept: ``B B Q`` spells BBQ."""
     g = tuple(str(x).strip().upper() for x in glosses)
     tokens: list[Token] = []
     letters: list[str] = []
@@ -97,6 +102,8 @@ def lex(glosses: Sequence[str]) -> tuple[list[Token], Rejection | None]:
                 letters_at = i
             letters.append(gloss)
             continue
+        if i > 0 and gloss == g[i - 1]:
+            continue  # a reduplicated word sign (see the docstring)
         flush()
         if kind == GlossKind.ACTION:
             tokens.append(Token("verb", gloss, i, (gloss,)))

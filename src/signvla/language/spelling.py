@@ -7,9 +7,11 @@ lexicon word ``w``:
 
 * 0 when ``s == w``, or ``s`` equals ``w`` with doubled letters written once (``BQ`` for
   ``bbq``, ``DRESING`` for ``dressing``: a held handshape commits once, see docs/streaming.md);
-* 1 when ``w`` has at least :data:`MIN_TOLERANT_LEN` letters and ``s`` is one edit (a wrong,
-  missing or extra letter; a swap of two letters is two edits) from ``w`` or from its
-  collapsed form;
+* the number of edits (a wrong, missing or extra letter; a swap of two letters is two edits)
+  from ``w`` or from its collapsed form, when that is within ``w``'s tolerance: one edit for
+  words of :data:`MIN_TOLERANT_LEN` letters or more, two for words of :data:`LONG_WORD_LEN`
+  or more (``ALPHABTSOUP`` for alphabet soup: a live recogniser drops letters of long words
+  signed fast, and one error in twelve letters is not the same evidence as one in four);
 * otherwise no match.
 
 The word with the lowest cost wins; a tie between different words at that cost is ambiguous
@@ -24,7 +26,14 @@ from functools import lru_cache
 
 from signvla.language.scenes import Scene
 
-MIN_TOLERANT_LEN = 4
+MIN_TOLERANT_LEN = 4  # shorter words must be spelled exactly
+LONG_WORD_LEN = 10  # words this long tolerate two edits
+
+
+def tolerance(word: str) -> int:
+    """How many edits a spelled ``word`` may be off (see the module docstring)."""
+    n = len(word)
+    return 0 if n < MIN_TOLERANT_LEN else (1 if n < LONG_WORD_LEN else 2)
 
 
 def collapse_doubles(word: str) -> str:
@@ -36,8 +45,8 @@ def collapse_doubles(word: str) -> str:
     return "".join(out)
 
 
-def edit_distance(a: str, b: str, limit: int = 2) -> int:
-    """Levenshtein distance, cut off at ``limit`` (enough for a tolerance of one)."""
+def edit_distance(a: str, b: str, limit: int = 3) -> int:
+    """Levenshtein distance, cut off at ``limit`` (enough for a tolerance of two)."""
     if abs(len(a) - len(b)) >= limit:
         return limit
     prev = list(range(len(b) + 1))
@@ -52,14 +61,16 @@ def edit_distance(a: str, b: str, limit: int = 2) -> int:
 
 
 def spelling_cost(spelled: str, word: str) -> int | None:
-    """0 exact (doubles may be single), 1 within tolerance, None no match (see module doc)."""
+    """0 exact (doubles may be single), the edits when within tolerance, None no match."""
     s, w = spelled.lower(), word.lower()
     cw = collapse_doubles(w)
     if s in (w, cw):
         return 0
-    if len(w) >= MIN_TOLERANT_LEN and min(edit_distance(s, w), edit_distance(s, cw)) == 1:
-        return 1
-    return None
+    tol = tolerance(w)
+    if tol == 0:
+        return None
+    d = min(edit_distance(s, w), edit_distance(s, cw))
+    return d if d <= tol else None
 
 
 @lru_cache(maxsize=64)
@@ -86,7 +97,7 @@ class SpellingMatch:
 
     spelled: str  # the letters as committed, lower case
     words: tuple[str, ...] | None  # the lexicon words it stands for, or None
-    cost: int | None  # 0 exact, 1 corrected, None no match / ambiguous
+    cost: int | None  # 0 exact, 1-2 corrected (edits), None no match / ambiguous
     candidates: tuple[str, ...] = ()  # the tied lexicon words, when ambiguous
 
     @property

@@ -192,8 +192,12 @@ def _progress_bar(total: int, desc: str):
 def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, out: str | Path,
         data_id: str = "", meta: dict | None = None, resume: bool = True,
         on_epoch_end: Callable[[int, dict], None] | None = None,
-        spec: FeatureSpec = FEATURES_V1) -> TrainResult:
+        spec: FeatureSpec = FEATURES_V1, init: str | Path | None = None) -> TrainResult:
     """Train on ``train``, early-stop on ``val``, write the best checkpoint to ``out``.
+
+    ``init``: fine-tune: start from this checkpoint's weights and input normalisation (same
+    vocabulary, window and architecture, or a clear error) instead of a fresh model; its path
+    is part of the run's fingerprint.
 
     ``resume``: continue from ``out``'s resume file when one exists for this same run (same
     config, vocabulary and data), and skip training when ``out`` already holds the finished
@@ -207,6 +211,8 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
                          "(signer-disjoint, see 'signvla dataset' / 'signvla synth')")
     if config.threads:
         torch.set_num_threads(config.threads)
+    if init is not None:
+        data_id = f"{data_id}|init={Path(init).resolve()}"
     fp = run_fingerprint(config, vocab, data_id, spec)
     rpath = resume_path(out)
 
@@ -231,6 +237,15 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
     torch.manual_seed(config.seed)
     model = build_model(config.model_config(c, spec.dim))
     model.set_normalization(mean, std)
+    if init is not None:
+        from signvla.recognition.checkpoint import load_checkpoint
+
+        base = load_checkpoint(init, spec, vocab=vocab, window=t_len)
+        if base.config != config.model_config(c, spec.dim):
+            raise InputError(f"--init {init}: its architecture {base.config} differs from this "
+                             f"run's {config.model_config(c, spec.dim)}")
+        model.load_state_dict(base.model.state_dict())
+        info(f"fine-tuning from {init} (its weights and input normalisation)")
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     weight = torch.from_numpy(class_weights(train.labels, c)) if config.class_weighted else None
     loss_fn = torch.nn.CrossEntropyLoss(weight=weight, label_smoothing=config.label_smoothing)

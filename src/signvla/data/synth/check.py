@@ -190,8 +190,9 @@ def format_table(summary: dict) -> str:
 
 
 def check_render(glosses: list[str], signers: list, seed: int = 0, reps: int = 1,
-                 stride: int = 1, progress=None) -> dict:
-    """Render ``glosses`` x ``signers`` x ``reps`` and score MediaPipe on them."""
+                 stride: int = 1, progress=None, min_tracking_confidence: float = 0.5) -> dict:
+    """Render ``glosses`` x ``signers`` x ``reps`` and score MediaPipe on them (at MediaPipe's
+    default thresholds unless told otherwise: the renderer's measure, not the pipeline's)."""
     from signvla.data.synth.generate import render_sign, resolve_signer
     from signvla.data.synth.lexicon import get_sign
     from signvla.data.synth.render import HandRenderer
@@ -209,7 +210,7 @@ def check_render(glosses: list[str], signers: list, seed: int = 0, reps: int = 1
                 renderers = {signer.signer_id: HandRenderer(signer)}
             frames, truth = render_sign(g, signer, seed=seed, rep=r,
                                         renderer=renderers[signer.signer_id])
-            det = MediaPipeHands()
+            det = MediaPipeHands(min_tracking_confidence=min_tracking_confidence)
             try:
                 results.append(check_clip(frames, truth, det, g, signer.signer_id,
                                           get_sign(g).handshapes(), stride))

@@ -35,13 +35,13 @@ def scene_xml(signer: Signer) -> str:
     lp = -ld * 3.0
     hh = body.head_height
     sw = body.shoulder_half_width
-    hd = 0.25  # headlight diffuse: a little frontal light, as a screen gives
+    hd = 0.5  # headlight diffuse: frontal light, as a screen or a ring light gives
     return f"""
 <mujoco model="synthetic-signer">
   <visual>
     <global offwidth="{cam.width}" offheight="{cam.height}" fovy="{cam.fovy}"/>
     <headlight ambient="{signer.ambient:.3f} {signer.ambient:.3f} {signer.ambient:.3f}"
-               diffuse="{hd} {hd} {hd}" specular="0.05 0.05 0.05"/>
+               diffuse="{hd} {hd} {hd}" specular="0 0 0"/>
     <quality shadowsize="2048"/>
     <map znear="0.02" zfar="20"/>
   </visual>
@@ -53,7 +53,7 @@ def scene_xml(signer: Signer) -> str:
   <worldbody>
     <light name="key" directional="true" pos="{_rgb(lp)}" dir="{_rgb(ld)}"
            diffuse="{signer.light_level:.3f} {signer.light_level:.3f} {signer.light_level:.3f}"
-           specular="0.2 0.2 0.2" castshadow="false"/>
+           specular="0.2 0.2 0.2" castshadow="true"/>
     <light name="fill" directional="true" pos="0 1 3" dir="0 -0.3 -1" diffuse="0.25 0.25 0.25"
            specular="0 0 0" castshadow="false"/>
     <geom name="backdrop" type="box" pos="0 0 -0.45" size="3 3 0.01" material="bg"/>
