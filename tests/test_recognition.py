@@ -414,6 +414,28 @@ def test_resume_after_interruption_equals_an_uninterrupted_run(toy_sets, tmp_pat
         fit(sets["train"], sets["val"], vocab, cfg.with_overrides(seed=6), tmp_path / "x.pt")
 
 
+def test_fine_tuning_starts_from_the_given_checkpoint(toy_sets, tmp_path):
+    vocab, sets = toy_sets
+    cfg = get_preset("tiny").with_overrides(epochs=25, threads=1)
+    fit(sets["train"], sets["train"], vocab, cfg, tmp_path / "base.pt")
+    base = _state(tmp_path / "base.pt")
+    # zero epochs of fine-tuning would be the base itself; one epoch at a tiny rate stays close
+    # to it (and far from a fresh model), and keeps the base's input normalisation
+    ft = cfg.with_overrides(epochs=1, lr=1e-6, warmup_epochs=0)
+    res = fit(sets["train"], sets["train"], vocab, ft, tmp_path / "ft.pt", init=tmp_path / "base.pt")
+    assert res.metrics["val_top1"] == 1.0
+    tuned = _state(tmp_path / "ft.pt")
+    assert torch.equal(tuned["feat_mean"], base["feat_mean"])
+    fresh = fit(sets["train"], sets["train"], vocab, ft, tmp_path / "fresh.pt")
+    assert fresh.metrics["val_top1"] < 1.0
+    # the init path is part of the run: another init is another run
+    assert read_header(tmp_path / "ft.pt")["data_id"].endswith(f"init={(tmp_path / 'base.pt').resolve()}")
+    with pytest.raises(InputError, match="architecture"):
+        fit(sets["train"], sets["train"], vocab, ft.with_overrides(hidden=ft.hidden + 8),
+            tmp_path / "bad.pt",
+            init=tmp_path / "base.pt")
+
+
 def test_training_rejects_empty_splits(toy_sets, tmp_path):
     vocab, sets = toy_sets
     empty = type(sets["val"])([], np.zeros(0, np.int64), [])
