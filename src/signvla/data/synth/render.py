@@ -53,7 +53,7 @@ def scene_xml(signer: Signer) -> str:
   <worldbody>
     <light name="key" directional="true" pos="{_rgb(lp)}" dir="{_rgb(ld)}"
            diffuse="{signer.light_level:.3f} {signer.light_level:.3f} {signer.light_level:.3f}"
-           specular="0.2 0.2 0.2" castshadow="true"/>
+           specular="0.2 0.2 0.2" castshadow="false"/>
     <light name="fill" directional="true" pos="0 1 3" dir="0 -0.3 -1" diffuse="0.25 0.25 0.25"
            specular="0 0 0" castshadow="false"/>
     <geom name="backdrop" type="box" pos="0 0 -0.45" size="3 3 0.01" material="bg"/>
@@ -128,13 +128,16 @@ class HandRenderer:
         z /= max(np.linalg.norm(z), 1e-9)
         x = np.cross(y, z)
         mat = np.stack([x, y, z], axis=1)
-        # Arm: sleeve on the upper arm, skin forearm reaching into the wrist.
+        # Arm: sleeve on the upper arm and part of the forearm, skin reaching into the wrist.
         self._capsule(scene, shoulder, elbow, 0.047, self._sleeve)
         fore_dir = wrist - elbow
         fl = np.linalg.norm(fore_dir)
         if fl > 1e-6:
             self._capsule(scene, elbow, elbow + 0.45 * fore_dir, 0.034 * s, skin)
             self._capsule(scene, elbow + 0.4 * fore_dir, wrist - 0.01 * fore_dir / fl, 0.026 * s, skin)
+            if self.signer.sleeve > 0:  # the sleeve over the forearm, a little wider than it
+                self._capsule(scene, elbow, elbow + self.signer.sleeve * fore_dir,
+                              0.036 * s + 0.004, self._sleeve)
         # Palm: a thick rounded slab (ellipsoid) plus knuckle and heel capsules.
         mcps = j[[5, 9, 13, 17]]
         centre = 0.5 * (wrist + mcps.mean(axis=0))  # the palm ends at the knuckles

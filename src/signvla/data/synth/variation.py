@@ -58,8 +58,14 @@ class Signer:
     light_dir: tuple[float, float, float] = (0.3, -0.6, -1.0)  # key light direction (body frame)
     light_level: float = 0.75  # key light intensity
     ambient: float = 0.30  # ambient light level
+    # Fraction of the forearm, from the elbow, that the sleeve covers (0 = short sleeves). Every
+    # drawn signer wears long-ish sleeves: MediaPipe finds rendered hands better with a clear
+    # cuff at the wrist than with a bare capsule forearm (docs/synthetic.md has the numbers).
+    sleeve: float = 0.72
 
     def __post_init__(self) -> None:
+        if not (0.0 <= self.sleeve <= 0.95):
+            raise InputError(f"Signer.sleeve={self.sleeve} must be in [0, 0.95] of the forearm")
         for k in ("speed", "amplitude"):
             v = getattr(self, k)
             if not (0.3 <= v <= 3.0):
@@ -123,6 +129,8 @@ def make_signer(index: int, seed: int = 0, width: int = 640, height: int = 480,
         background_kind=("flat", "gradient", "checker")[int(r.integers(3))],
         light_dir=tuple(float(v) for v in light_dir), light_level=float(u(0.5, 0.9)),
         ambient=float(u(0.2, 0.4)),
+        # its own stream, so adding it left every other drawn attribute as it was
+        sleeve=float(rng_for(seed, "sleeve", index).uniform(0.55, 0.85)),
     )
 
 
