@@ -131,6 +131,14 @@ def test_default_rule_one_commit_per_held_sign_despite_flicker_and_repeats_after
     assert commits("AAAAA" + "." * 6 + "AAAAA") == [("A", 2), ("A", 13)]
 
 
+def test_a_confidence_dip_of_the_held_sign_does_not_re_arm_it():
+    # A held A whose confidence falls below the threshold for two frames and comes back (seen
+    # on rendered video) is still one sign; a real pause (IDLE frames) makes it two.
+    assert commits("AAAAaaAAAA", cooldown=0) == [("A", 2)]
+    assert commits("AAAAaaAAAA", cooldown=0, repeat="after_break") == [("A", 2), ("A", 8)]
+    assert commits("AAAA..AAAA", cooldown=0) == [("A", 2), ("A", 8)]
+
+
 def test_mean_smoothing_rides_over_a_one_frame_spike():
     assert commits("AABAAA", cooldown=0) == [("A", 5)]
     assert commits("AABAAA", cooldown=0, smoothing="mean") == [("A", 2)]

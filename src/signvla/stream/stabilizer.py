@@ -17,9 +17,10 @@ with the parts the paper leaves open decided and made configurable:
   counting through the cooldown, so a sign that started during it commits at frame
   ``f+cooldown+1`` at the earliest;
 * **repeats** (``repeat``): holding a sign commits it once. ``"after_idle"`` (default) - the
-  same gloss commits again only after a no-vote frame (IDLE or below threshold: ``MILK MILK``
-  needs the hands to drop or blur between the two), so a one-frame flicker to another class
-  inside a held sign does not commit it twice; ``"after_break"`` - any interruption re-arms it,
+  same gloss commits again only after a no-vote frame whose top class is not that gloss (IDLE,
+  or another class below threshold: ``MILK MILK`` needs the hands to drop or blur between the
+  two), so neither a one-frame flicker to another class nor a confidence dip of the held sign
+  itself commits it twice; ``"after_break"`` - any interruption re-arms it,
   a flicker included; ``"always"`` - a held sign re-commits every time the cooldown has elapsed
   (key-repeat behaviour). A *different* gloss is never held back by this rule.
 
@@ -207,7 +208,9 @@ class BufferStabilizer:
         else:
             # The previous run ends here; the repeat rule decides whether that re-arms the
             # last committed gloss (only that gloss is ever disarmed).
-            if cfg.repeat == "after_break" or (cfg.repeat == "after_idle" and c is None):
+            if cfg.repeat == "after_break" or (
+                    cfg.repeat == "after_idle" and c is None
+                    and int(np.argmax(p)) != self._last_commit_class):
                 self._armed = True
             self._run_class = c
             self._run_len = 1 if c is not None else 0
