@@ -47,10 +47,16 @@ def main() -> None:
     fps = float(stream.truth.fps)
     mp = _mediapipe()
 
+    from signvla.landmarks.extractors import ExtractorConfig
+
+    cfg = ExtractorConfig()  # the same MediaPipe settings the pipeline's extractor uses
+
     def bare_pass() -> list[float]:
         with quiet_native_logs():
-            hands = mp.solutions.hands.Hands(static_image_mode=False, max_num_hands=2,
-                                             model_complexity=1)
+            hands = mp.solutions.hands.Hands(
+                static_image_mode=False, max_num_hands=2, model_complexity=cfg.model_complexity,
+                min_detection_confidence=cfg.min_detection_confidence,
+                min_tracking_confidence=cfg.min_tracking_confidence)
         out = []
         for f in frames:
             t0 = time.perf_counter()

@@ -41,7 +41,10 @@ ROOT = Path(__file__).resolve().parents[1]
 TOKEN = "test-token-0123456789"
 COMMAND = "PICK BUTTER PUT IN BASKET YES"
 INSTRUCTION = "pick up the butter and place it in the basket"
-SIGNER, SIGNER_SEED = 0, 1  # synthetic signer of a population the recognizer never saw (seed 1)
+# The demo's synthetic signer (held out: ids >= 100 are in no training set). This test is about
+# the page and its transport; how well the recogniser reads rendered signers in general is
+# measured elsewhere (scripts/eval_rendered_streams.py: 6 of 11 commands).
+SIGNER, SIGNER_SEED = 100, 0
 ARTIFACTS = Path(os.environ.get("SIGNVLA_TEST_ARTIFACTS", ROOT / "runs" / "web"))
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
                   "--no-first-run", "--disable-background-networking",
@@ -197,8 +200,8 @@ def _checkpoint(tmp_dir: Path) -> tuple[str, bool]:
     own = os.environ.get("SIGNVLA_WEB_TEST_CHECKPOINT")  # a trained checkpoint of your own
     if own:
         return own, True
-    if (embedded_dir() / EMBEDDED["commands"]).is_file():
-        return "commands", True
+    if (embedded_dir() / EMBEDDED["signs"]).is_file():
+        return "signs", True
     torch = pytest.importorskip("torch", reason="the recognizer needs torch (extra 'torch')")
     from signvla.recognition.checkpoint import save_checkpoint
     from signvla.recognition.models import ModelConfig, build_model
@@ -502,8 +505,10 @@ def _render_clip(path: Path, fps: int = 15) -> Path:
 def clip():
     pytest.importorskip("mujoco", reason="rendering the synthetic signer needs mujoco")
     from signvla.data.synth.generate import GENERATOR
+    from signvla.data.synth.render import RENDER_VERSION
 
-    key = hashlib.sha256(repr((COMMAND, SIGNER, SIGNER_SEED, GENERATOR, 15)).encode()).hexdigest()
+    key = hashlib.sha256(repr((COMMAND, SIGNER, SIGNER_SEED, GENERATOR, RENDER_VERSION, 15)
+                              ).encode()).hexdigest()
     return _render_clip(ROOT / "runs" / "web" / "cache" / f"signer-{key[:12]}.y4m")
 
 
@@ -574,7 +579,7 @@ def _subsequence(want: list[str], got: list[str]) -> bool:
 @pytest.mark.slow
 def test_sign_a_command_through_the_page(served, chromium_path, clip, offline_reading):
     if not served.embedded:
-        pytest.skip("the embedded recognizer checkpoint (assets/checkpoints/commands+idle.pt) "
+        pytest.skip("the embedded recognizer checkpoint (assets/checkpoints/signs+idle.pt) "
                     "is missing: create it with scripts/train_embedded.sh")
     from playwright.sync_api import sync_playwright
 

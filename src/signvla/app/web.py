@@ -97,8 +97,8 @@ class ServeConfig:
     task: int = 6  # task of the suite whose scene is on the table (6: the butter)
     init_state: int = 0  # fixed init state of the task
     policy: str = "scripted"  # any policy name (signvla.policy.registry)
-    checkpoint: str = "commands"  # recognizer checkpoint path or embedded name
-    preset: str = "paper"  # stability buffer preset
+    checkpoint: str = "signs"  # recognizer checkpoint path or embedded name (signs: the live model)
+    preset: str = "live"  # stability buffer preset (live: the paper's + no double commits)
     confirm: str = "yes"  # "yes": commands wait for YES; "none": execute at once
     view_fps: float = 4.0  # robot camera frames per second sent to the page
     view_size: int = 224  # robot camera render size (pixels, square)
@@ -968,9 +968,10 @@ def add_serve_args(p: argparse.ArgumentParser) -> None:
                    help="task of the suite whose scene is on the table (default 6: the butter)")
     p.add_argument("--init-state", type=int, default=0, help="fixed init state of the task")
     p.add_argument("--policy", default="scripted", help="any policy name (default scripted)")
-    p.add_argument("--checkpoint", default="commands",
-                   help="recognizer checkpoint path or embedded name (default commands)")
-    p.add_argument("--preset", default="paper", help="stability buffer preset (default paper)")
+    p.add_argument("--checkpoint", default="signs",
+                   help="recognizer checkpoint path or embedded name (default signs, the live model)")
+    p.add_argument("--preset", default="live",
+                   help="stability buffer preset (default live: the paper's + no double commits)")
     p.add_argument("--confirm", choices=("yes", "none"), default="yes",
                    help="'yes': commands wait for YES; 'none': execute at once")
     p.add_argument("--view-fps", type=float, default=4.0,

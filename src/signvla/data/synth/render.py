@@ -19,6 +19,10 @@ from signvla.data.synth.motion import Performance
 from signvla.data.synth.variation import Signer
 from signvla.errors import SignVLAError
 
+# Bumped whenever the same performance renders to different pixels (caches of rendered clips
+# key on it): 2 = brighter frontal light, sleeves over the forearm.
+RENDER_VERSION = 2
+
 
 def _rgb(c) -> str:
     return " ".join(f"{float(v):.4f}" for v in c)
