@@ -44,6 +44,7 @@ import ipaddress
 import json
 import os
 import re
+import signal
 import struct
 import threading
 import time
@@ -1002,6 +1003,14 @@ def cmd_serve(args: argparse.Namespace) -> dict:
     web = WebServer(app)
 
     async def main() -> None:
+        # Ctrl-C / SIGTERM end the server through this event, on the loop, so shutdown takes
+        # one ordered path (close the listener and the pages, then the runtime) instead of
+        # depending on where a KeyboardInterrupt lands.
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                loop.add_signal_handler(sig, stop.set)
         await web.start()
         shown = "127.0.0.1" if config.host in ("0.0.0.0", "::") else config.host
         url = f"http://{shown}:{web.port}/" + (f"?token={config.token}" if config.token else "")
@@ -1011,12 +1020,15 @@ def cmd_serve(args: argparse.Namespace) -> dict:
             warn(f"listening on {config.host}: anyone who can reach this port and has the token "
                  f"can drive the robot")
         threading.Thread(target=app.load, name="signvla-load", daemon=True).start()
-        await asyncio.Event().wait()
+        await stop.wait()
+        info("stopping")
+        with contextlib.suppress(asyncio.TimeoutError):
+            await asyncio.wait_for(web.stop(), 10)
 
     t0 = time.monotonic()
     try:
         asyncio.run(main())
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # where the loop could not take the signal itself
         info("stopping")
     except OSError as exc:
         raise SignVLAError(f"cannot listen on {config.host}:{config.port}: {exc}") from None
