@@ -10,6 +10,11 @@
 #   scripts/train_live_embedded.sh            (about 25 min of rendering + 10 min of training
 #                                              on 2 cores; every step resumes when run again)
 #
+# The shipped checkpoint's rendered streams came from the renderer before RENDER_VERSION 2
+# (no sleeves, dimmer frontal light); run today, this script renders with the current one, so
+# it gives a model of the same recipe, not a bit-identical one. Measure a rebuilt model with
+# scripts/eval_rendered_streams.py and tests/test_live_model.py before shipping it.
+#
 # Environment: WORK (default runs/live2), PY (default .venv/bin/python), OUT (default the
 # embedded checkpoint).
 set -euo pipefail
