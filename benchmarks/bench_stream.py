@@ -95,7 +95,6 @@ def main() -> None:
     # The same latency on landmark-level streams of held-out signers (synthetic ground truth with
     # MediaPipe-like tracking noise): what the buffer adds once recognition works.
     from signvla.data.synth import generate_stream as _gs
-    from signvla.landmarks.base import FrameLandmarks
     from signvla.stream.live import SignPipeline
     from signvla.stream.stabilizer import get_preset
 
@@ -105,9 +104,7 @@ def main() -> None:
         st = _gs(args.command, signer=signer, seed=0, noise="mediapipe")
         sq = st.truth
         p2 = SignPipeline(None, rec, get_preset("live"), None, aspect=sq.aspect)
-        for i in range(len(sq)):
-            p2.process_landmarks(FrameLandmarks(sq.landmarks[i], sq.present[i], sq.score[i]),
-                                 i / sq.fps)
+        p2.process_sequence(sq)
         cs, k = list(p2.commits), 0
         for sgm in st.sign_segments():
             while k < len(cs) and cs[k].gloss != sgm["gloss"]:

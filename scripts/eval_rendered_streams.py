@@ -40,10 +40,8 @@ def streams(suite: str, episodes: int) -> list[dict]:
 
 
 def render(cache: Path, items: list[dict]) -> None:
-    from signvla.data.synth import generate_stream
-    from signvla.landmarks.base import extract_clip
     from signvla.landmarks.extractors import make_extractor
-    from signvla.sources import ArraySource
+    from signvla.recognition.streamdata import read_rendered_stream
 
     cache.mkdir(parents=True, exist_ok=True)
     ex = None
@@ -52,11 +50,8 @@ def render(cache: Path, items: list[dict]) -> None:
         if path.exists():
             continue
         ex = ex or make_extractor("hands")
-        st = generate_stream(it["glosses"], signer=it["signer"], seed=it["seed"], render=True)
-        ex.reset()
-        seq = extract_clip(ArraySource(st.frames, fps=st.truth.fps, name=it["name"]), ex)
-        seq.meta.update({"segments": st.segments, "glosses": it["glosses"].split(),
-                         "signer": it["signer"], "synthetic": True, "extractor": ex.name})
+        seq = read_rendered_stream(it["glosses"], it["signer"], it["seed"], 0, ex, it["name"])
+        seq.meta["extractor"] = ex.name
         seq.save(path)
         print(f"{path}: {it['glosses']} (hands in {seq.present.any(axis=1).mean():.0%} of "
               f"{len(seq)} frames)", file=sys.stderr, flush=True)
@@ -65,7 +60,6 @@ def render(cache: Path, items: list[dict]) -> None:
 
 
 def score(cache: Path, items: list[dict], checkpoint: str) -> dict:
-    from signvla.landmarks.base import FrameLandmarks
     from signvla.landmarks.sequence import LandmarkSequence
     from signvla.language.session import ControlSession
     from signvla.recognition.predict import load_recognizer
@@ -78,9 +72,7 @@ def score(cache: Path, items: list[dict], checkpoint: str) -> dict:
         seq = LandmarkSequence.load(cache / f"{it['name']}.npz")
         pipe = SignPipeline(None, rec, get_preset("live"), ControlSession(it["scene"]),
                             aspect=seq.aspect)
-        for i in range(len(seq)):
-            pipe.process_landmarks(FrameLandmarks(seq.landmarks[i], seq.present[i],
-                                                  seq.score[i]), i / seq.fps)
+        pipe.process_sequence(seq)
         cur = pipe.session.current
         got = cur.instruction if cur else None
         want = it["want"]

@@ -32,11 +32,8 @@ def main() -> int:
 
     import numpy as np
 
-    from signvla.data.synth import generate_stream
-    from signvla.landmarks.base import extract_clip
     from signvla.landmarks.extractors import make_extractor
-    from signvla.recognition.streamdata import random_script
-    from signvla.sources import ArraySource
+    from signvla.recognition.streamdata import random_script, read_rendered_stream
     from signvla.vocab import get_vocabulary
 
     out = Path(args.out)
@@ -50,11 +47,7 @@ def main() -> int:
         if path.exists():
             continue
         signer = args.first_signer + i % args.signers
-        st = generate_stream(" ".join(script), signer=signer, seed=args.seed, rep=i, render=True)
-        ex.reset()
-        seq = extract_clip(ArraySource(st.frames, fps=st.truth.fps, name=f"synthetic:{i}"), ex)
-        seq.meta.update({"segments": st.segments, "glosses": script, "signer": signer,
-                         "synthetic": True})
+        seq = read_rendered_stream(" ".join(script), signer, args.seed, i, ex, f"synthetic:{i}")
         seq.save(path)
         print(f"{path}: {' '.join(script)} (signer {signer}, {len(seq)} frames, "
               f"hands in {seq.present.any(axis=1).mean():.0%})", file=sys.stderr, flush=True)

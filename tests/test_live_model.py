@@ -29,16 +29,13 @@ SIGNERS = (100, 101)
 
 def _read(rec, scene: str, text: str, signer: int):
     from signvla.data.synth import generate_stream
-    from signvla.landmarks.base import FrameLandmarks
     from signvla.language.session import ControlSession
     from signvla.stream.live import SignPipeline
     from signvla.stream.stabilizer import get_preset
 
     seq = generate_stream(f"{text} YES", signer=signer, seed=0, noise="mediapipe").truth
     pipe = SignPipeline(None, rec, get_preset("live"), ControlSession(scene), aspect=seq.aspect)
-    for i in range(len(seq)):
-        pipe.process_landmarks(FrameLandmarks(seq.landmarks[i], seq.present[i], seq.score[i]),
-                               i / seq.fps)
+    pipe.process_sequence(seq)
     cur = pipe.session.current
     return [c.gloss for c in pipe.commits], (cur.instruction if cur else None)
 

@@ -67,3 +67,30 @@ def test_mediapipe_stream_files_become_labelled_windows(tmp_path):
         mediapipe_stream_clipset(vocab, [tmp_path / "bad"])
     with pytest.raises(InputError, match="no stream landmark files"):
         mediapipe_stream_clipset(vocab, [tmp_path / "empty"])
+
+
+@pytest.mark.slow
+@pytest.mark.mediapipe
+def test_a_rendered_stream_read_by_mediapipe_round_trips_into_labelled_windows(tmp_path):
+    """read_rendered_stream (what scripts/render_mp_streams.py and eval_rendered_streams.py
+    write) keeps the ground-truth timings, and mediapipe_stream_clipset reads them back."""
+    pytest.importorskip("mediapipe", reason="needs the real MediaPipe (extra 'vision')")
+    pytest.importorskip("mujoco", reason="rendering the synthetic signer needs mujoco")
+    from signvla.landmarks import LandmarkSequence
+    from signvla.landmarks.extractors import make_extractor
+    from signvla.recognition.streamdata import mediapipe_stream_clipset, read_rendered_stream
+
+    ex = make_extractor("hands")
+    try:
+        seq = read_rendered_stream("CUP BOX", 3, 0, 0, ex, "synthetic:0")
+    finally:
+        ex.close()
+    signs = [s for s in seq.meta["segments"] if s["gloss"] != IDLE]
+    assert [s["gloss"] for s in signs] == ["CUP", "BOX"] == seq.meta["glosses"]
+    assert signs[-1]["end"] <= len(seq) and seq.meta["synthetic"] and seq.meta["signer"] == 3
+    assert seq.present.any()  # MediaPipe found the rendered hands somewhere
+    seq.save(tmp_path / "s" / "stream_000.npz")
+    assert LandmarkSequence.load(tmp_path / "s" / "stream_000.npz").meta["segments"] == \
+        seq.meta["segments"]
+    cs = mediapipe_stream_clipset(get_vocabulary("commands+idle"), [tmp_path / "s"])
+    assert {"CUP", "BOX", IDLE} <= set(cs.glosses)

@@ -120,6 +120,22 @@ def build_stream_clipset(vocab: Vocabulary, n_streams: int, signers: list[int], 
     return ClipSet(feats, np.asarray(labels, np.int64), samples)
 
 
+def read_rendered_stream(glosses: str, signer: int, seed: int, rep: int, extractor, name: str):
+    """Render a SYNTHETIC stream and read it with ``extractor`` (a MediaPipe extractor, reset
+    first): the landmarks MediaPipe really reports on it, with the ground-truth timings in
+    ``meta.segments`` (what :func:`mediapipe_stream_clipset` reads back)."""
+    from signvla.data.synth import generate_stream
+    from signvla.landmarks.base import extract_clip
+    from signvla.sources import ArraySource
+
+    st = generate_stream(glosses, signer=signer, seed=seed, rep=rep, render=True)
+    extractor.reset()
+    seq = extract_clip(ArraySource(st.frames, fps=st.truth.fps, name=name), extractor)
+    seq.meta.update({"segments": st.segments, "glosses": list(st.glosses), "signer": signer,
+                     "synthetic": True})
+    return seq
+
+
 def mediapipe_stream_clipset(vocab: Vocabulary, folders: list, spec: FeatureSpec = FEATURES_V1,
                              config: StreamWindowConfig = StreamWindowConfig()) -> ClipSet:
     """Windows from landmark files of rendered streams read by the real MediaPipe

@@ -30,6 +30,7 @@ from signvla.features import FEATURES_V1, FeatureSpec
 from signvla.recognition.augment import NO_AUGMENT, AugmentConfig, augment_clip
 from signvla.recognition.checkpoint import (
     atomic_torch_save,
+    load_checkpoint,
     read_header,
     safe_torch_load,
     save_checkpoint,
@@ -235,15 +236,14 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
     yva = val.labels
 
     torch.manual_seed(config.seed)
-    model = build_model(config.model_config(c, spec.dim))
+    model_cfg = config.model_config(c, spec.dim)
+    model = build_model(model_cfg)
     model.set_normalization(mean, std)
     if init is not None:
-        from signvla.recognition.checkpoint import load_checkpoint
-
         base = load_checkpoint(init, spec, vocab=vocab, window=t_len)
-        if base.config != config.model_config(c, spec.dim):
+        if base.config != model_cfg:
             raise InputError(f"--init {init}: its architecture {base.config} differs from this "
-                             f"run's {config.model_config(c, spec.dim)}")
+                             f"run's {model_cfg}")
         model.load_state_dict(base.model.state_dict())
         info(f"fine-tuning from {init} (its weights and input normalisation)")
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)

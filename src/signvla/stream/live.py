@@ -92,6 +92,13 @@ class SignPipeline:
             hands = self.extractor.process(rgb, int(round(t * 1000)))
         return self.process_landmarks(hands, t)
 
+    def process_sequence(self, seq) -> list[StepOutput]:
+        """Every frame of a :class:`~signvla.landmarks.sequence.LandmarkSequence` in order, at
+        its own frame rate: how landmark streams are replayed offline (tests, evaluation)."""
+        return [self.process_landmarks(FrameLandmarks(seq.landmarks[i], seq.present[i],
+                                                      seq.score[i]), i / seq.fps)
+                for i in range(len(seq))]
+
     def process_landmarks(self, hands: FrameLandmarks, t: float) -> StepOutput:
         """The sign side from landmarks on (for landmark streams and tests)."""
         t0 = time.perf_counter()
