@@ -67,15 +67,20 @@ def demos(tmp_path_factory) -> Path:
     rng = np.random.default_rng(0)
     for ep in range(12):
         colour = ("red", "blue")[ep % 2]
-        frames, states, actions = [], [], []
+        frames, states, actions, env = [], [], [], []
         for _t in range(6):
             img, centres = _scene(rng)
             frames.append(img[::-1, ::-1])  # stored as clients send it (rotated 180)
             states.append(np.zeros(8, np.float32))
             actions.append(_expert(centres, colour))
+            # "object" = the named square, "goal" = the other one; /AUX_SCALE so that the
+            # auxiliary targets (decimetres from the gripper at 0) are the centres themselves
+            other = "blue" if colour == "red" else "red"
+            env.append(np.r_[centres[colour], 0.0, centres[other], 0.0] / lv.AUX_SCALE)
         f = np.stack(frames)
         w.add_episode(INSTR[colour], {k: f for k in IMAGE_FEATURES}, np.stack(states),
-                      np.stack(actions), extra={"synthetic": True, "toy": True})
+                      np.stack(actions), extra={"synthetic": True, "toy": True},
+                      env_state=np.stack(env))
     return root
 
 
@@ -96,7 +101,9 @@ def test_config_validation_names_the_bad_value():
         lv.LocalVLAConfig(horizon=4, replan_steps=5)
     with pytest.raises(ValueError, match="image_size"):
         lv.LocalVLAConfig(image_size=8)
-    with pytest.raises(KeyError, match="choose one of: small, wrist, tiny"):
+    with pytest.raises(ValueError, match="aux_weight"):
+        lv.LocalVLAConfig(aux_weight=-1)
+    with pytest.raises(KeyError, match="choose one of: small, wrist, grounded, tiny"):
         lv.get_preset("huge")
     with pytest.raises(InputError, match="unknown local VLA config field"):
         lv.LocalVLAConfig.from_dict({"bogus": 1})
@@ -148,6 +155,34 @@ def test_overfits_a_tiny_demo_set_and_grounds_the_instruction(trained, data):
             wrong += d_named >= d_other
             assert np.sign(chunk[0, 6]) == (1 if colour == "red" else -1)
     assert right >= 30, (right, wrong)  # of 40; chance is ~20
+
+
+def test_auxiliary_loss_learns_where_the_named_object_is(data, tmp_path):
+    """The ``grounded`` recipe's auxiliary head: trained on the demos' environment_state, it
+    says where the *named* square is on fresh scenes (and the other one is its "goal")."""
+    cfg = replace(CFG, aux_weight=1.0)
+    lv.train(data, tmp_path / "aux", cfg)
+    model, meta = lv.load_model(tmp_path / "aux")
+    assert "aux_loss" in meta["train"]["history"][-1]
+    assert meta["train"]["history"][-1]["aux_loss"] < 0.5 * meta["train"]["history"][0]["aux_loss"]
+    rng = np.random.default_rng(321)
+    right = 0
+    for _ in range(20):
+        img, centres = _scene(rng)
+        for colour in COLOURS:
+            tok = torch.from_numpy(lv.encode_text(INSTR[colour], meta["vocab"], cfg.max_tokens)[None])
+            x = torch.from_numpy(np.ascontiguousarray(img[::-1, ::-1])[None])
+            with torch.inference_mode():
+                chunk, aux = model(x, torch.zeros(1, 8), tok, return_aux=True)
+            assert chunk.shape == (1, cfg.horizon, 7) and aux.shape == (1, lv.AUX_DIM)
+            other = "blue" if colour == "red" else "red"
+            est = aux[0, :2].numpy()
+            right += np.linalg.norm(est - centres[colour]) < np.linalg.norm(est - centres[other])
+    assert right >= 30, right  # of 40; chance is ~20
+    # demos without environment_state: the auxiliary loss is refused up front, by name
+    bare = replace(data, env_state=None)
+    with pytest.raises(InputError, match="environment_state"):
+        lv.train(bare, tmp_path / "bare", cfg)
 
 
 def test_instruction_changes_the_actions(trained):

@@ -271,6 +271,45 @@ def test_lerobot_bad_input_is_named(tmp_path):
         LeRobotReader(tmp_path / "nothing")
 
 
+def test_lerobot_environment_state_round_trip_and_schema(tmp_path):
+    """The privileged observation.environment_state (object and goal positions): written,
+    declared in info.json, read back; a folder keeps one schema across resumes."""
+    pytest.importorskip("av", reason="PyAV (the sim extra) writes the MP4s")
+    from signvla.sim.lerobot import ENV_STATE_KEY, LeRobotReader, LeRobotWriter
+
+    n, size = 4, 16
+    frames = {k: np.zeros((n, size, size, 3), np.uint8)
+              for k in ("observation.images.image", "observation.images.wrist_image")}
+    env = np.arange(n * 6, dtype=np.float32).reshape(n, 6) / 10
+    w = LeRobotWriter(tmp_path / "with", image_size=size)
+    w.add_episode("a", frames, np.zeros((n, 8)), np.zeros((n, 7)), env_state=env)
+    with pytest.raises(InputError, match="environment_state"):
+        w.add_episode("a", frames, np.zeros((n, 8)), np.zeros((n, 7)))  # the folder has it
+    with pytest.raises(InputError, match=r"\(4, 6\) finite"):
+        w.add_episode("a", frames, np.zeros((n, 8)), np.zeros((n, 7)), env_state=env[:, :3])
+    bad = env.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(InputError, match="finite"):
+        w.add_episode("a", frames, np.zeros((n, 8)), np.zeros((n, 7)), env_state=bad)
+    info = json.loads((tmp_path / "with" / "meta" / "info.json").read_text())
+    assert info["features"][ENV_STATE_KEY]["shape"] == [6]
+    stats = json.loads((tmp_path / "with" / "meta" / "stats.json").read_text())
+    np.testing.assert_allclose(stats[ENV_STATE_KEY]["mean"], env.mean(0), rtol=1e-5)
+    np.testing.assert_allclose(LeRobotReader(tmp_path / "with").read(0).env_state, env)
+    with pytest.raises(InputError, match="environment_state"):  # resumed: same schema
+        LeRobotWriter(tmp_path / "with", image_size=size).add_episode(
+            "a", frames, np.zeros((n, 8)), np.zeros((n, 7)))
+    # a folder started without it stays without it (older demo folders resume unchanged)
+    w = LeRobotWriter(tmp_path / "without", image_size=size)
+    w.add_episode("a", frames, np.zeros((n, 8)), np.zeros((n, 7)))
+    w2 = LeRobotWriter(tmp_path / "without", image_size=size)
+    w2.add_episode("a", frames, np.zeros((n, 8)), np.zeros((n, 7)), env_state=env)
+    info = json.loads((tmp_path / "without" / "meta" / "info.json").read_text())
+    assert ENV_STATE_KEY not in info["features"]
+    r = LeRobotReader(tmp_path / "without")
+    assert r.read(0).env_state is None and r.read(1).env_state is None
+
+
 def test_libero_state_uses_axis_angle():
     from signvla.sim.lerobot import libero_state, quat_xyzw_to_axis_angle
 

@@ -192,6 +192,58 @@ def test_collect_records_a_lerobot_dataset(tmp_path):
     assert (ep.actions[:, 6] == 1.0).any() and (ep.actions[:, 6] == -1.0).any()  # closes, opens
 
 
+def test_perturb_changes_what_runs_not_what_on_step_records(goal_env):
+    """DART's contract in the harness: the robot executes the perturbed action, on_step (the
+    recorder) sees the policy's clean one."""
+    from signvla.policy.scripted import ScriptedPolicy
+    from signvla.sim.evaluate import run_episode
+
+    executed, labels = [], []
+
+    def perturb(a):
+        b = np.array(a, dtype=np.float64)
+        b[0] = np.clip(b[0] + 0.5, -1, 1)
+        executed.append(b)
+        return b
+
+    run_episode(goal_env, ScriptedPolicy(), 0, max_steps=20, num_wait_steps=3,
+                on_step=lambda o, a, n, i: labels.append(a), perturb=perturb)
+    assert len(executed) == len(labels) == 20  # wait steps are not perturbed
+    ex, lab = np.array(executed), np.array(labels)
+    np.testing.assert_allclose(ex[:, 0], np.clip(lab[:, 0] + 0.5, -1, 1), atol=1e-6)
+    assert (ex[:, 0] != lab[:, 0]).any() and np.allclose(ex[:, 1:], lab[:, 1:])
+
+
+def test_dart_demo_records_clean_labels_and_task_positions():
+    """record_episode with noise: still succeeds (the expert recovers), the trajectory differs
+    from the noise-free one, it is reproducible, and observation.environment_state holds the
+    named object's and the basket's positions."""
+    from signvla.policy.scripted import ScriptedPolicy
+    from signvla.sim.collect import record_episode, task_positions
+
+    env = TabletopEnv("object", 6, SimConfig(image_size=32))  # the butter
+    try:
+        clean = record_episode(env, ScriptedPolicy(), 0)
+        noisy = record_episode(env, ScriptedPolicy(), 0, noise=0.3, seed=1)
+        again = record_episode(env, ScriptedPolicy(), 0, noise=0.3, seed=1)
+        obs = env.reset(0)
+        start = task_positions(env, obs)
+    finally:
+        env.close()
+    assert clean["success"] and noisy["success"]
+    assert noisy["noise"] == 0.3 and np.array_equal(noisy["states"], again["states"])
+    n = min(len(clean["states"]), len(noisy["states"]))
+    assert np.abs(noisy["states"][:n, :3] - clean["states"][:n, :3]).max() > 0.005
+    env_state = noisy["env_state"]
+    assert env_state.shape == (len(noisy["actions"]), 6)
+    np.testing.assert_allclose(env_state[0], start, atol=1e-4)
+    np.testing.assert_allclose(start[:3], obs["butter_pos"], atol=1e-6)
+    np.testing.assert_allclose(start[3:], obs["basket_pos"], atol=1e-6)
+    assert env_state[-1, 2] > start[2] or np.linalg.norm(env_state[-1, :2] - start[3:5]) < 0.1  # moved
+    # the labels are the expert's clean saturated/bounded actions, never the noise's clip
+    assert np.abs(noisy["actions"]).max() <= 1.0
+
+
 def test_cli_list_and_render(tmp_path, capsys):
     from signvla.cli import main
 

@@ -50,6 +50,8 @@ WRIST_KEY = "robot0_eye_in_hand_image"
 DEMO_AGENT = "observation.images.image"  # LeRobot feature keys
 DEMO_WRIST = "observation.images.wrist_image"
 PAD, UNK = "<pad>", "<unk>"
+AUX_DIM = 6  # object - gripper (3) and goal - gripper (3)
+AUX_SCALE = 10.0  # auxiliary targets in decimetres: O(1) values, like the standardised state
 
 
 # -- configuration ---------------------------------------------------------------------------
@@ -72,6 +74,8 @@ class LocalVLAConfig:
     shift_pad: int = 4  # random-shift augmentation: pad by this many pixels, crop back
     seed: int = 0  # seeds init, shuffling and augmentation (deterministic training)
     threads: int = 1  # torch CPU threads (1 is ~9x more CPU-efficient than 2 on a busy 2-core box)
+    aux_weight: float = 0.0  # weight of the auxiliary loss: predict where the task's object and
+    #   its goal are relative to the gripper (demos' observation.environment_state); 0 = off
 
     def __post_init__(self) -> None:
         if not 32 <= int(self.image_size) <= 256:
@@ -89,6 +93,8 @@ class LocalVLAConfig:
         for name in ("text_dim", "max_tokens", "hidden", "epochs", "batch_size", "threads"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"LocalVLAConfig.{name} must be >= 1, got {getattr(self, name)!r}")
+        if not 0.0 <= self.aux_weight <= 100.0:
+            raise ValueError(f"LocalVLAConfig.aux_weight must be in 0..100, got {self.aux_weight!r}")
         if self.lr <= 0 or self.weight_decay < 0 or self.shift_pad < 0:
             raise ValueError(f"LocalVLAConfig needs lr > 0, weight_decay >= 0, shift_pad >= 0; got "
                              f"{self.lr!r}, {self.weight_decay!r}, {self.shift_pad!r}")
@@ -115,6 +121,9 @@ PRESETS: dict[str, LocalVLAConfig] = {
     "small": LocalVLAConfig(),
     # both cameras (doubles the rendering cost per step; more data-efficient for grasping)
     "wrist": LocalVLAConfig(use_wrist=True),
+    # both cameras + the auxiliary "where is the named object, where is its goal" loss, which
+    # needs demos with observation.environment_state (collect_demos records it)
+    "grounded": LocalVLAConfig(use_wrist=True, aux_weight=0.5, epochs=20),
     # a tiny network for tests and smoke runs
     "tiny": LocalVLAConfig(channels=(8, 16, 16), text_dim=16, hidden=64, epochs=5, batch_size=32,
                            horizon=4, replan_steps=2),
@@ -183,6 +192,17 @@ class DemoSet:
     text_ids: np.ndarray  # (N,) int64: index into instructions
     instructions: list[str] = field(default_factory=list)
     episodes: int = 0
+    env_state: np.ndarray | None = None  # (N, 6) object and goal world positions, if recorded
+
+    def aux_targets(self, idx: np.ndarray) -> np.ndarray:
+        """(B, 6): object and goal positions relative to the gripper, in decimetres."""
+        if self.env_state is None:
+            raise InputError("these demos have no observation.environment_state (object and goal "
+                             "positions) for the auxiliary loss; collect them with "
+                             "'python -m signvla.policy.local_vla collect', or train with aux_weight 0")
+        eef = self.states[idx, :3]
+        rel = self.env_state[idx] - np.concatenate([eef, eef], axis=1)
+        return (rel * AUX_SCALE).astype(np.float32)
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -205,7 +225,7 @@ def load_demos(roots: Sequence[str | os.PathLike], image_size: int, use_wrist: b
         raise InputError(f"max_episodes must be >= 1, got {max_episodes!r}")
     from signvla.sim.lerobot import LeRobotReader
 
-    agent, wrist, states, actions, ends, tids = [], [], [], [], [], []
+    agent, wrist, states, actions, ends, tids, envs = [], [], [], [], [], [], []
     instructions: list[str] = []
     readers = []
     for root in roots:
@@ -233,6 +253,7 @@ def load_demos(roots: Sequence[str | os.PathLike], image_size: int, use_wrist: b
                     wrist.append(resize_frames(ep.frames[DEMO_WRIST], image_size))
                 states.append(ep.states)
                 actions.append(ep.actions)
+                envs.append(ep.env_state)
                 n += t
                 ends.append(np.full(t, n, dtype=np.int64))
                 tids.append(np.full(t, instructions.index(ep.instruction), dtype=np.int64))
@@ -242,12 +263,13 @@ def load_demos(roots: Sequence[str | os.PathLike], image_size: int, use_wrist: b
     finally:
         if bar is not None:
             bar.close()
+    env_state = (np.concatenate(envs).astype(np.float32) if all(e is not None for e in envs) else None)
     return DemoSet(np.concatenate(agent), np.concatenate(wrist) if use_wrist else None,
                    np.concatenate(states).astype(np.float32), np.concatenate(actions).astype(np.float32),
-                   np.concatenate(ends), np.concatenate(tids), instructions, episodes)
+                   np.concatenate(ends), np.concatenate(tids), instructions, episodes, env_state)
 
 
-def _collect_job(suite: str, task_id: int, ks: list[int], image_size: int) -> list[dict]:
+def _collect_job(suite: str, task_id: int, ks: list[int], image_size: int, noise: float = 0.0) -> list[dict]:
     from signvla.policy.registry import make_policy
     from signvla.sim.collect import record_episode
     from signvla.sim.tabletop import SimConfig, make_env
@@ -256,23 +278,28 @@ def _collect_job(suite: str, task_id: int, ks: list[int], image_size: int) -> li
     policy = make_policy("scripted")
     env = make_env(suite, task_id, SimConfig(image_size=image_size, render=True))
     try:
-        return [record_episode(env, policy, k) for k in ks]
+        return [record_episode(env, policy, k, noise=noise) for k in ks]
     finally:
         env.close()
 
 
 def collect_demos(out: str | os.PathLike, suite: str = "object", init_states: Sequence[int] = range(10, 50),
                   tasks: Sequence[int] | None = None, image_size: int = 64, workers: int = 1,
-                  per_job: int = 2, progress: Callable | None = None) -> dict[str, Any]:
+                  per_job: int = 2, progress: Callable | None = None, noise: float = 0.0) -> dict[str, Any]:
     """Expert demos from chosen init states, e.g. 10..49, so that ``signvla sim eval
     --episodes 10`` (init states 0..9) measures held-out layouts. Same LeRobot writer and
     episode recorder as ``signvla sim collect`` (which always records states 0..N-1); jobs go
-    round-robin over tasks so a partial run covers every task; resumes."""
+    round-robin over tasks so a partial run covers every task; resumes. ``noise`` is DART's
+    executed-action noise (see :func:`signvla.sim.collect.record_episode`); the episodes also
+    record the object and goal positions (``observation.environment_state``) for the
+    auxiliary loss."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     from signvla.sim.lerobot import LeRobotWriter
     from signvla.sim.suites import get_suite
 
+    if not 0.0 <= noise <= 1.0:
+        raise InputError(f"noise must be in 0..1 (action units), got {noise!r}")
     t0 = time.perf_counter()
     writer = LeRobotWriter(out, fps=20, image_size=image_size)
     done = writer.recorded()
@@ -296,19 +323,20 @@ def collect_demos(out: str | os.PathLike, suite: str = "object", init_states: Se
             return
         writer.add_episode(rec["instruction"], rec["frames"], rec["states"], rec["actions"],
                            extra={"suite": rec["suite"], "task_id": rec["task_id"],
-                                  "init_state": rec["init_state"], "success": True, "synthetic": True})
+                                  "init_state": rec["init_state"], "success": True, "synthetic": True,
+                                  "noise": rec["noise"]}, env_state=rec["env_state"])
         kept += 1
 
     try:
         if workers == 1:
             for job in jobs:
-                for rec in _collect_job(*job, image_size):
+                for rec in _collect_job(*job, image_size, noise):
                     write(rec)
         else:
             import multiprocessing as mp
 
             with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
-                futs = [ex.submit(_collect_job, *job, image_size) for job in jobs]
+                futs = [ex.submit(_collect_job, *job, image_size, noise) for job in jobs]
                 for f in as_completed(futs):
                     for rec in f.result():
                         write(rec)
@@ -376,8 +404,15 @@ def build_model(cfg: LocalVLAConfig, vocab_size: int):
             self.agent = Encoder(cfg.hidden)
             self.wrist = Encoder(cfg.hidden) if cfg.use_wrist else None
             feat = self.agent.out_dim + (self.wrist.out_dim if self.wrist is not None else 0)
+            # the auxiliary head says where the named object and its goal are (relative to the
+            # gripper); its estimate also feeds the action head, so grounding drives the action
+            self.aux = None
+            if cfg.aux_weight > 0:
+                self.aux = nn.Sequential(nn.Linear(feat + 8 + cfg.hidden, cfg.hidden), nn.ReLU(),
+                                         nn.Linear(cfg.hidden, AUX_DIM))
             self.head = nn.Sequential(
-                nn.Linear(feat + 8 + cfg.hidden, cfg.hidden), nn.ReLU(),
+                nn.Linear(feat + 8 + cfg.hidden + (AUX_DIM if self.aux is not None else 0), cfg.hidden),
+                nn.ReLU(),
                 nn.Linear(cfg.hidden, cfg.hidden), nn.ReLU(),
                 nn.Linear(cfg.hidden, cfg.horizon * 7))
             self.register_buffer("state_mean", torch.zeros(8))
@@ -388,7 +423,7 @@ def build_model(cfg: LocalVLAConfig, vocab_size: int):
             e = (self.embed(tokens) * mask).sum(1) / mask.sum(1).clamp(min=1.0)
             return self.text(e)
 
-        def forward(self, agent, state, tokens, wrist=None):
+        def forward(self, agent, state, tokens, wrist=None, return_aux=False):
             t = self.encode_text(tokens)
             parts = [self.agent(agent, t)]
             if self.wrist is not None:
@@ -396,8 +431,11 @@ def build_model(cfg: LocalVLAConfig, vocab_size: int):
                     raise ValueError("this model reads the wrist camera; pass wrist images")
                 parts.append(self.wrist(wrist, t))
             s = (state - self.state_mean) / self.state_std
-            out = self.head(torch.cat([*parts, s, t], dim=-1))
-            return torch.tanh(out).reshape(-1, cfg.horizon, 7)
+            x = torch.cat([*parts, s, t], dim=-1)
+            aux = self.aux(x) if self.aux is not None else None
+            out = self.head(x if aux is None else torch.cat([x, aux], dim=-1))
+            chunk = torch.tanh(out).reshape(-1, cfg.horizon, 7)
+            return (chunk, aux) if return_aux else chunk
 
     return LocalVLA()
 
@@ -514,6 +552,8 @@ def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
     n = len(data)
     steps_per_epoch = max(1, n // cfg.batch_size)
     total = steps_per_epoch * cfg.epochs
+    if cfg.aux_weight > 0:
+        data.aux_targets(np.arange(1))  # names the missing demo field before any work is done
     fingerprint = {"frames": int(n), "episodes": int(data.episodes),
                    "instructions": list(data.instructions),
                    "action_sum": round(float(np.abs(data.actions).sum()), 3)}
@@ -562,6 +602,7 @@ def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
     model.train()
     t_last = time.perf_counter()
     epoch_loss: list[float] = []
+    epoch_aux: list[float] = []
     try:
         while step < total:
             epoch, k = divmod(step, steps_per_epoch)
@@ -572,10 +613,15 @@ def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
             ti = torch.from_numpy(idx)
             a = _shift(torch, agent[ti], cfg.shift_pad, gen)
             w = _shift(torch, wrist[ti], cfg.shift_pad, gen) if wrist is not None else None
-            pred = model(a, states[ti], tokens[torch.from_numpy(data.text_ids[idx])], w)
+            pred, aux = model(a, states[ti], tokens[torch.from_numpy(data.text_ids[idx])], w,
+                              return_aux=True)
             err = (pred - torch.from_numpy(target)).abs().mean(-1)
             vm = torch.from_numpy(valid)
             loss = (err * vm).sum() / vm.sum().clamp(min=1.0)
+            if aux is not None:
+                aux_err = torch.nn.functional.smooth_l1_loss(aux, torch.from_numpy(data.aux_targets(idx)))
+                loss = loss + cfg.aux_weight * aux_err
+                epoch_aux.append(float(aux_err.detach()))
             for g in optim.param_groups:
                 g["lr"] = _lr_at(cfg, step, total)
             optim.zero_grad(set_to_none=True)
@@ -589,8 +635,11 @@ def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
                     bar.set_postfix(loss=f"{np.mean(epoch_loss[-50:]):.4f}", refresh=False)
             end_of_epoch = step % steps_per_epoch == 0
             if end_of_epoch:
-                history.append({"epoch": step // steps_per_epoch, "loss": round(float(np.mean(epoch_loss)), 5)})
-                epoch_loss = []
+                rec = {"epoch": step // steps_per_epoch, "loss": round(float(np.mean(epoch_loss)), 5)}
+                if epoch_aux:
+                    rec["aux_loss"] = round(float(np.mean(epoch_aux)), 5)
+                history.append(rec)
+                epoch_loss, epoch_aux = [], []
             stopping = stop_after_steps is not None and step - resumed_from >= stop_after_steps
             if end_of_epoch or step % save_every_steps == 0 or step == total or stopping:
                 now = time.perf_counter()
@@ -718,10 +767,13 @@ def _main(argv: Sequence[str] | None = None) -> None:
     c.add_argument("--tasks", default=None, help="comma-separated task ids (default all)")
     c.add_argument("--image-size", type=int, default=64)
     c.add_argument("--workers", type=int, default=1)
+    c.add_argument("--noise", type=float, default=0.0,
+                   help="DART: std of Gaussian noise on the executed position actions (labels stay "
+                        "clean); 0.3 keeps the expert at 16/16 successes on a sample")
     a = p.parse_args(argv)
     tasks = [int(t) for t in a.tasks.split(",")] if a.tasks else None
     res = collect_demos(a.out, a.suite, range(a.first, a.last + 1), tasks, a.image_size, a.workers,
-                        progress=_bar("demos", False))
+                        progress=_bar("demos", False), noise=a.noise)
     info(to_json(res))
 
 

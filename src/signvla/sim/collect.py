@@ -48,25 +48,67 @@ class CollectConfig:
         check_policy_name(self.policy)
 
 
-def record_episode(env, policy, init_state: int) -> dict[str, Any]:
-    """Run one episode and return its recorded arrays plus the outcome."""
+def task_positions(env, obs: dict) -> np.ndarray | None:
+    """World positions of the task's object and of where it must go, (6,): LeRobot's
+    ``observation.environment_state`` of our demos (auxiliary targets for learned policies; a
+    policy never gets them at run time). None where the environment cannot tell (real LIBERO,
+    or an observation without privileged keys)."""
+    from signvla.sim.objects import object_key
+    from signvla.sim.suites import DIRECTIONS, MOVE_DISTANCE
+
+    sim_task = getattr(env, "sim_task", None)
+    if sim_task is None:
+        return None
+    goal = sim_task.goal
+    key = f"{object_key(goal.object)}_pos"
+    if key not in obs:
+        return None
+    here = np.asarray(obs[key], dtype=np.float64)
+    if goal.relation == "move":
+        dx, dy = DIRECTIONS[str(goal.direction)]
+        start = env.start_positions.get(goal.object, here)
+        there = np.asarray(start, dtype=np.float64) + np.array([dx, dy, 0.0]) * MOVE_DISTANCE
+    else:
+        there = np.asarray(obs[f"{object_key(str(goal.target))}_pos"], dtype=np.float64)
+    return np.concatenate([here, there]).astype(np.float32)
+
+
+def record_episode(env, policy, init_state: int, noise: float = 0.0, seed: int = 0) -> dict[str, Any]:
+    """Run one episode and return its recorded arrays plus the outcome.
+
+    ``noise`` > 0 injects Gaussian noise of that standard deviation into the executed
+    position actions (DART, Laskey et al. 2017) while the recorded action stays the expert's
+    clean one: the demos then show how the expert recovers from the small drifts a learned
+    policy makes, the compounding error that plain behaviour cloning never sees."""
     from signvla.sim.evaluate import run_episode
     from signvla.sim.tabletop import rotate_180
 
-    states, actions, frames = [], [], {k: [] for k in IMAGE_FEATURES}
+    states, actions, envs, frames = [], [], [], {k: [] for k in IMAGE_FEATURES}
 
     def on_step(obs: dict, action: np.ndarray, _next: dict, _info: dict) -> None:
         states.append(libero_state(obs))
         actions.append(np.asarray(action, dtype=np.float32))
+        envs.append(task_positions(env, obs))
         for feat, key in IMAGE_FEATURES.items():
             frames[feat].append(rotate_180(obs[key]))
 
+    perturb = None
+    if noise > 0:
+        rng = np.random.default_rng([int(seed), int(env.task.task_id), int(init_state)])
+
+        def perturb(a: np.ndarray) -> np.ndarray:
+            a = np.array(a, dtype=np.float64)
+            a[:3] = np.clip(a[:3] + rng.normal(0.0, noise, 3), -1.0, 1.0)
+            return a
+
     r = run_episode(env, policy, init_state, max_steps=max_steps(env.task.suite),
-                    num_wait_steps=NUM_WAIT_STEPS, on_step=on_step)
+                    num_wait_steps=NUM_WAIT_STEPS, on_step=on_step, perturb=perturb)
+    env_state = np.stack(envs) if envs and all(e is not None for e in envs) else None
     return {"suite": env.task.suite, "task_id": env.task.task_id, "init_state": init_state,
             "instruction": env.task.instruction, "success": r.success, "steps": r.steps,
             "states": np.stack(states) if states else np.zeros((0, 8), np.float32),
             "actions": np.stack(actions) if actions else np.zeros((0, 7), np.float32),
+            "env_state": env_state, "noise": float(noise),
             "frames": {k: np.stack(v) if v else None for k, v in frames.items()}}
 
 
@@ -111,7 +153,7 @@ def collect(cfg: CollectConfig, progress: Callable | None = None) -> dict[str, A
         writer.add_episode(rec["instruction"], rec["frames"], rec["states"], rec["actions"],
                            extra={"suite": rec["suite"], "task_id": rec["task_id"],
                                   "init_state": rec["init_state"], "success": rec["success"],
-                                  "synthetic": True})
+                                  "synthetic": True}, env_state=rec["env_state"])
         kept += 1
 
     try:

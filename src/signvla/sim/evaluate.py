@@ -118,10 +118,13 @@ def _write_video(path: Path, frames: list[np.ndarray], fps: int = 20) -> None:
 def run_episode(env, policy, init_state: int, instruction: str | None = None, *,
                 max_steps: int, num_wait_steps: int = NUM_WAIT_STEPS, replan_steps: int | None = None,
                 video_path: Path | None = None,
-                on_step: Callable[[dict, np.ndarray, dict, dict], None] | None = None) -> EpisodeResult:
+                on_step: Callable[[dict, np.ndarray, dict, dict], None] | None = None,
+                perturb: Callable[[np.ndarray], np.ndarray] | None = None) -> EpisodeResult:
     """LIBERO's episode loop on any Environment and Policy.
 
-    ``on_step(obs, action, next_obs, info)`` sees every policy step (demo recording)."""
+    ``on_step(obs, action, next_obs, info)`` sees every policy step (demo recording).
+    ``perturb(action)`` changes the action the robot executes, not the one ``on_step`` sees:
+    noise injection for demos (DART), where the label stays the expert's clean action."""
     from signvla.policy.wrappers import ChunkBroker
 
     t0 = time.perf_counter()
@@ -149,7 +152,8 @@ def run_episode(env, policy, init_state: int, instruction: str | None = None, *,
                     break
             steps += 1
         prev = obs
-        obs, _reward, done, info = env.step(action)
+        executed = perturb(action) if perturb is not None and t >= num_wait_steps else action
+        obs, _reward, done, info = env.step(executed)
         if want_video:
             frames.append(_agent_frame(env, obs))
         if on_step is not None and t >= num_wait_steps:

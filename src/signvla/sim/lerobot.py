@@ -43,6 +43,11 @@ IMAGE_FEATURES = {"observation.images.image": "agentview_image",
                   "observation.images.wrist_image": "robot0_eye_in_hand_image"}
 STATE_NAMES = ["x", "y", "z", "roll", "pitch", "yaw", "gripper", "gripper"]
 ACTION_NAMES = ["x", "y", "z", "roll", "pitch", "yaw", "gripper"]
+# LeRobot's key for privileged simulator state (as in its PushT keypoint datasets). Ours: world
+# positions of the task's object and of where it must go, for auxiliary losses at training
+# time only - a policy never receives it at run time.
+ENV_STATE_KEY = "observation.environment_state"
+ENV_STATE_NAMES = ["object_x", "object_y", "object_z", "goal_x", "goal_y", "goal_z"]
 
 
 def quat_xyzw_to_axis_angle(q: np.ndarray) -> np.ndarray:
@@ -62,7 +67,7 @@ def libero_state(obs: dict[str, Any]) -> np.ndarray:
                            np.asarray(obs["robot0_gripper_qpos"], dtype=np.float64)]).astype(np.float32)
 
 
-def _features(size: int, fps: int) -> dict[str, Any]:
+def _features(size: int, fps: int, env_state: bool = False) -> dict[str, Any]:
     feats: dict[str, Any] = {}
     for key in IMAGE_FEATURES:
         feats[key] = {"dtype": "video", "shape": [size, size, 3], "names": ["height", "width", "channel"],
@@ -71,6 +76,9 @@ def _features(size: int, fps: int) -> dict[str, Any]:
                                "video.fps": float(fps), "video.channels": 3, "has_audio": False}}
     feats["observation.state"] = {"dtype": "float32", "shape": [8], "names": {"motors": STATE_NAMES}}
     feats["action"] = {"dtype": "float32", "shape": [7], "names": {"motors": ACTION_NAMES}}
+    if env_state:
+        feats[ENV_STATE_KEY] = {"dtype": "float32", "shape": [len(ENV_STATE_NAMES)],
+                                "names": {"values": ENV_STATE_NAMES}}
     for k, dt in (("timestamp", "float32"), ("frame_index", "int64"), ("episode_index", "int64"),
                   ("index", "int64"), ("task_index", "int64")):
         feats[k] = {"dtype": dt, "shape": [1], "names": None}
@@ -126,6 +134,7 @@ class LeRobotWriter:
         self.tasks: dict[str, int] = {}
         self.episodes: list[dict] = []
         self.episode_stats: list[dict] = []
+        self.env_state: bool | None = None  # fixed by the first episode (or the folder's schema)
         if info_path.exists():
             info = json.loads(info_path.read_text())
             if info.get("codebase_version") != CODEBASE_VERSION:
@@ -139,6 +148,8 @@ class LeRobotWriter:
             self.episodes = _read_jsonl(self.root / "meta" / "episodes.jsonl")
             self.episode_stats = _read_jsonl(self.root / "meta" / "episodes_stats.jsonl")
             self.episode_stats = self.episode_stats[: len(self.episodes)]
+            if self.episodes:
+                self.env_state = ENV_STATE_KEY in info["features"]
 
     @property
     def num_episodes(self) -> int:
@@ -158,9 +169,13 @@ class LeRobotWriter:
         return out
 
     def add_episode(self, instruction: str, frames: dict[str, np.ndarray], states: np.ndarray,
-                    actions: np.ndarray, extra: dict[str, Any] | None = None) -> int:
+                    actions: np.ndarray, extra: dict[str, Any] | None = None,
+                    env_state: np.ndarray | None = None) -> int:
         """Write one episode; ``frames`` maps feature key -> (T, H, W, 3) uint8 (already in the
-        dataset's orientation). Returns its episode index."""
+        dataset's orientation); ``env_state`` (T, 6) is the optional privileged
+        ``observation.environment_state`` (every episode of a folder has it, or none: a folder
+        started without it ignores it, one started with it refuses an episode without it).
+        Returns its episode index."""
         pa = require("pyarrow", extra="sim", purpose="LeRobot parquet files")
         pq = require("pyarrow.parquet", extra="sim")
         iio = require("imageio.v3", extra="sim", purpose="LeRobot videos")
@@ -170,6 +185,16 @@ class LeRobotWriter:
         actions = np.asarray(actions, dtype=np.float32)
         if n < 1 or states.shape != (n, 8) or actions.shape != (n, 7):
             raise InputError(f"episode needs (T, 8) states and (T, 7) actions, got {states.shape}, {actions.shape}")
+        if self.env_state is False:
+            env_state = None  # the folder was started without it: its schema wins
+        has_env = env_state is not None
+        if self.env_state and not has_env:
+            raise InputError(f"{self.root}: its episodes have {ENV_STATE_KEY!r}; this one has none")
+        if has_env:
+            env_state = np.asarray(env_state, dtype=np.float32)
+            if env_state.shape != (n, len(ENV_STATE_NAMES)) or not np.isfinite(env_state).all():
+                raise InputError(f"{ENV_STATE_KEY} must be ({n}, {len(ENV_STATE_NAMES)}) finite "
+                                 f"floats, got {env_state.shape}")
         for key in IMAGE_FEATURES:
             f = frames.get(key)
             if f is None or f.shape != (n, self.image_size, self.image_size, 3) or f.dtype != np.uint8:
@@ -182,9 +207,13 @@ class LeRobotWriter:
         task_index = self.tasks[instruction]
         start = self.total_frames
         ts = (np.arange(n, dtype=np.float32) / self.fps).astype(np.float32)
-        table = pa.table({
+        columns = {
             "observation.state": pa.array(list(states), type=pa.list_(pa.float32(), 8)),
             "action": pa.array(list(actions), type=pa.list_(pa.float32(), 7)),
+        }
+        if has_env:
+            columns[ENV_STATE_KEY] = pa.array(list(env_state), type=pa.list_(pa.float32(), len(ENV_STATE_NAMES)))
+        table = pa.table(columns | {
             "timestamp": pa.array(ts, type=pa.float32()),
             "frame_index": pa.array(np.arange(n), type=pa.int64()),
             "episode_index": pa.array(np.full(n, ep), type=pa.int64()),
@@ -201,6 +230,8 @@ class LeRobotWriter:
                                  "episode_index": _stats(np.full((n, 1), ep)),
                                  "index": _stats(np.arange(start, start + n)[:, None]),
                                  "task_index": _stats(np.full((n, 1), task_index))}
+        if has_env:
+            stats[ENV_STATE_KEY] = _stats(env_state)
         for key in IMAGE_FEATURES:
             vpath = self.root / VIDEO_PATH.format(episode_chunk=chunk, video_key=key, episode_index=ep)
             vpath.parent.mkdir(parents=True, exist_ok=True)
@@ -214,6 +245,7 @@ class LeRobotWriter:
             entry["signvla"] = extra
         self.episodes.append(entry)
         self.episode_stats.append({"episode_index": ep, "stats": stats})
+        self.env_state = has_env
         self._write_meta()
         return ep
 
@@ -226,7 +258,7 @@ class LeRobotWriter:
             "total_videos": n_ep * len(IMAGE_FEATURES), "total_chunks": max(1, -(-n_ep // CHUNKS_SIZE)),
             "chunks_size": CHUNKS_SIZE, "fps": self.fps, "splits": {"train": f"0:{n_ep}"},
             "data_path": DATA_PATH, "video_path": VIDEO_PATH,
-            "features": _features(self.image_size, self.fps),
+            "features": _features(self.image_size, self.fps, bool(self.env_state)),
             "signvla": {"note": "synthetic demonstrations: scripted expert in SignVLA's LIBERO-style "
                                 "tabletop simulation (not real LIBERO)"},
         }
@@ -267,6 +299,7 @@ class DemoEpisode:
     actions: np.ndarray  # (T, 7) float32
     frames: dict[str, np.ndarray]  # feature key -> (T, H, W, 3) uint8 (decoded from MP4)
     extra: dict[str, Any]  # the "signvla" record (suite, task, init state), if any
+    env_state: np.ndarray | None = None  # (T, 6) observation.environment_state, if recorded
 
 
 class LeRobotReader:
@@ -303,6 +336,8 @@ class LeRobotReader:
         states = np.asarray(t.column("observation.state").to_pylist(), dtype=np.float32)
         actions = np.asarray(t.column("action").to_pylist(), dtype=np.float32)
         tids = t.column("task_index").to_numpy()
+        env_state = (np.asarray(t.column(ENV_STATE_KEY).to_pylist(), dtype=np.float32)
+                     if ENV_STATE_KEY in t.column_names else None)
         frames = {}
         if videos:
             iio = require("imageio.v3", extra="sim", purpose="LeRobot videos")
@@ -315,7 +350,7 @@ class LeRobotReader:
                 if len(frames[key]) != len(actions):
                     raise SignVLAError(f"{vp} has {len(frames[key])} frames, parquet has {len(actions)}")
         return DemoEpisode(ep, self.tasks.get(int(tids[0]), entry["tasks"][0]), states, actions, frames,
-                           entry.get("signvla", {}))
+                           entry.get("signvla", {}), env_state)
 
     def __iter__(self) -> Iterator[DemoEpisode]:
         for i in range(len(self.episodes)):
