@@ -307,3 +307,33 @@ def test_runs_in_the_real_tabletop_env_through_the_harness(trained):
     assert "robot0_eye_in_hand_image" not in seen[0][0]  # only the agent view was rendered
     assert seen[0][0]["agentview_image"].shape == (SIZE, SIZE, 3)
     assert all(np.abs(a).max() <= 1.0 for _, a in seen)
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_dagger_round_the_learner_drives_the_expert_labels(trained, tmp_path):
+    """A DAgger round on the real tabletop env: the (toy) learner drives, every frame is
+    labelled by the scripted expert, failed episodes are kept, the folder resumes."""
+    pytest.importorskip("robosuite", reason="the tabletop suites need robosuite (extra 'sim')")
+    from signvla.sim.lerobot import LeRobotReader
+
+    out = tmp_path / "dagger"
+    res = lv.collect_demos(out, "object", init_states=[10], tasks=[6], image_size=SIZE,
+                           learner=str(trained), beta=0.5)
+    assert res["recorded"] == 1  # kept whether or not the toy learner succeeded
+    ep = LeRobotReader(out).read(0)
+    assert ep.extra["dagger"]["beta"] == 0.5 and ep.extra["dagger"]["learner"] == str(trained)
+    assert ep.env_state is not None and ep.env_state.shape == (len(ep.actions), 6)
+    assert set(np.unique(ep.actions[:, 6])) <= {-1.0, 1.0}  # the expert's binary gripper labels
+    expert = lv.collect_demos(tmp_path / "expert", "object", init_states=[10], tasks=[6],
+                              image_size=SIZE)
+    e = LeRobotReader(tmp_path / "expert").read(0)
+    n = min(len(e.states), len(ep.states))
+    assert expert["recorded"] == 1 and np.abs(e.states[:n, :3] - ep.states[:n, :3]).max() > 0.01
+    again = lv.collect_demos(out, "object", init_states=[10], tasks=[6], image_size=SIZE,
+                             learner=str(trained), beta=0.5)
+    assert again["recorded"] == 0 and again["skipped_existing"] == 1
+    with pytest.raises(InputError, match="beta"):
+        lv.collect_demos(out, "object", init_states=[10], learner=str(trained), beta=2.0)
+    with pytest.raises(InputError, match="no noise"):
+        lv.collect_demos(out, "object", init_states=[10], learner=str(trained), noise=0.3)

@@ -269,30 +269,77 @@ def load_demos(roots: Sequence[str | os.PathLike], image_size: int, use_wrist: b
                    np.concatenate(ends), np.concatenate(tids), instructions, episodes, env_state)
 
 
-def _collect_job(suite: str, task_id: int, ks: list[int], image_size: int, noise: float = 0.0) -> list[dict]:
+class _Watch:
+    """The expert, remembering the observation it was last asked about (DAgger's learner acts
+    on the same observation the expert labels)."""
+
+    def __init__(self, policy) -> None:
+        self.policy = policy
+        self.obs: Observation | None = None
+        self.instruction = ""
+
+    @property
+    def metadata(self) -> PolicyMetadata:
+        return self.policy.metadata
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def infer(self, obs: Observation, instruction: str) -> np.ndarray:
+        self.obs, self.instruction = obs, instruction
+        return self.policy.infer(obs, instruction)
+
+
+def _collect_job(suite: str, task_id: int, ks: list[int], image_size: int, noise: float = 0.0,
+                 learner: str | None = None, beta: float = 0.0) -> list[dict]:
     from signvla.policy.registry import make_policy
+    from signvla.policy.wrappers import ChunkBroker
     from signvla.sim.collect import record_episode
     from signvla.sim.tabletop import SimConfig, make_env
 
     os.environ.setdefault("MUJOCO_GL", "egl")
-    policy = make_policy("scripted")
+    expert = _Watch(make_policy("scripted"))
+    student = ChunkBroker(LocalVLAPolicy(learner)) if learner else None
     env = make_env(suite, task_id, SimConfig(image_size=image_size, render=True))
+    out = []
     try:
-        return [record_episode(env, policy, k, noise=noise) for k in ks]
+        for k in ks:
+            if student is None:
+                out.append(record_episode(env, expert, k, noise=noise))
+                continue
+            student.reset()
+            rng = np.random.default_rng([int(task_id), int(k), 7919])
+
+            def run_student(a: np.ndarray, rng: np.random.Generator = rng) -> np.ndarray:
+                # the student acts every step (its chunk timing stays its own); the expert's
+                # label is recorded either way; with probability beta the expert's action runs
+                mine = student.act(expert.obs, expert.instruction)
+                return a if rng.random() < beta else mine
+
+            rec = record_episode(env, expert, k, perturb=run_student)
+            rec["dagger"] = {"learner": str(learner), "beta": float(beta)}
+            out.append(rec)
+        return out
     finally:
         env.close()
 
 
 def collect_demos(out: str | os.PathLike, suite: str = "object", init_states: Sequence[int] = range(10, 50),
                   tasks: Sequence[int] | None = None, image_size: int = 64, workers: int = 1,
-                  per_job: int = 2, progress: Callable | None = None, noise: float = 0.0) -> dict[str, Any]:
+                  per_job: int = 2, progress: Callable | None = None, noise: float = 0.0,
+                  learner: str | None = None, beta: float = 0.0) -> dict[str, Any]:
     """Expert demos from chosen init states, e.g. 10..49, so that ``signvla sim eval
     --episodes 10`` (init states 0..9) measures held-out layouts. Same LeRobot writer and
     episode recorder as ``signvla sim collect`` (which always records states 0..N-1); jobs go
     round-robin over tasks so a partial run covers every task; resumes. ``noise`` is DART's
     executed-action noise (see :func:`signvla.sim.collect.record_episode`); the episodes also
     record the object and goal positions (``observation.environment_state``) for the
-    auxiliary loss."""
+    auxiliary loss.
+
+    ``learner`` (a local VLA checkpoint) makes it a DAgger round (Ross et al. 2011): the learner
+    drives the robot (the expert's own action runs with probability ``beta``) while the
+    expert labels every state the learner reaches; failed episodes are kept too, since their
+    labels are what the learner must learn (how to recover from where it went wrong)."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     from signvla.sim.lerobot import LeRobotWriter
@@ -300,6 +347,12 @@ def collect_demos(out: str | os.PathLike, suite: str = "object", init_states: Se
 
     if not 0.0 <= noise <= 1.0:
         raise InputError(f"noise must be in 0..1 (action units), got {noise!r}")
+    if not 0.0 <= beta <= 1.0:
+        raise InputError(f"beta must be in 0..1, got {beta!r}")
+    if learner is not None:
+        if noise > 0:
+            raise InputError("a DAgger round (learner) takes no noise")
+        learner = str(_resolve_checkpoint(learner))
     t0 = time.perf_counter()
     writer = LeRobotWriter(out, fps=20, image_size=image_size)
     done = writer.recorded()
@@ -312,31 +365,33 @@ def collect_demos(out: str | os.PathLike, suite: str = "object", init_states: Se
             if todo:
                 jobs.append((suite, tid, todo))
     bar = progress(sum(len(j[2]) for j in jobs)) if progress and jobs else None
-    kept = failed = 0
+    kept = failed = 0  # failed: episodes that did not succeed (a DAgger round keeps them)
 
     def write(rec: dict) -> None:
         nonlocal kept, failed
         if bar is not None:
             bar.update(1)
-        if not rec["success"] or len(rec["actions"]) == 0:
-            failed += 1
+        failed += not rec["success"]
+        if len(rec["actions"]) == 0 or not (rec["success"] or learner is not None):
             return
         writer.add_episode(rec["instruction"], rec["frames"], rec["states"], rec["actions"],
                            extra={"suite": rec["suite"], "task_id": rec["task_id"],
-                                  "init_state": rec["init_state"], "success": True, "synthetic": True,
-                                  "noise": rec["noise"]}, env_state=rec["env_state"])
+                                  "init_state": rec["init_state"], "success": bool(rec["success"]),
+                                  "synthetic": True, "noise": rec["noise"]}
+                           | ({"dagger": rec["dagger"]} if "dagger" in rec else {}),
+                           env_state=rec["env_state"])
         kept += 1
 
     try:
         if workers == 1:
             for job in jobs:
-                for rec in _collect_job(*job, image_size, noise):
+                for rec in _collect_job(*job, image_size, noise, learner, beta):
                     write(rec)
         else:
             import multiprocessing as mp
 
             with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
-                futs = [ex.submit(_collect_job, *job, image_size, noise) for job in jobs]
+                futs = [ex.submit(_collect_job, *job, image_size, noise, learner, beta) for job in jobs]
                 for f in as_completed(futs):
                     for rec in f.result():
                         write(rec)
@@ -770,10 +825,14 @@ def _main(argv: Sequence[str] | None = None) -> None:
     c.add_argument("--noise", type=float, default=0.0,
                    help="DART: std of Gaussian noise on the executed position actions (labels stay "
                         "clean); 0.3 keeps the expert at 16/16 successes on a sample")
+    c.add_argument("--learner", default=None,
+                   help="DAgger round: this local VLA checkpoint drives, the expert labels")
+    c.add_argument("--beta", type=float, default=0.0,
+                   help="DAgger: probability that the expert's own action runs at a step")
     a = p.parse_args(argv)
     tasks = [int(t) for t in a.tasks.split(",")] if a.tasks else None
     res = collect_demos(a.out, a.suite, range(a.first, a.last + 1), tasks, a.image_size, a.workers,
-                        progress=_bar("demos", False), noise=a.noise)
+                        progress=_bar("demos", False), noise=a.noise, learner=a.learner, beta=a.beta)
     info(to_json(res))
 
 

@@ -73,13 +73,18 @@ def task_positions(env, obs: dict) -> np.ndarray | None:
     return np.concatenate([here, there]).astype(np.float32)
 
 
-def record_episode(env, policy, init_state: int, noise: float = 0.0, seed: int = 0) -> dict[str, Any]:
+def record_episode(env, policy, init_state: int, noise: float = 0.0, seed: int = 0,
+                   perturb: Callable[[np.ndarray], np.ndarray] | None = None) -> dict[str, Any]:
     """Run one episode and return its recorded arrays plus the outcome.
 
     ``noise`` > 0 injects Gaussian noise of that standard deviation into the executed
     position actions (DART, Laskey et al. 2017) while the recorded action stays the expert's
     clean one: the demos then show how the expert recovers from the small drifts a learned
-    policy makes, the compounding error that plain behaviour cloning never sees."""
+    policy makes, the compounding error that plain behaviour cloning never sees. ``perturb``
+    replaces the executed action by any other (DAgger: the learner's), the label staying the
+    policy's."""
+    if noise > 0 and perturb is not None:
+        raise InputError("record_episode takes noise or perturb, not both")
     from signvla.sim.evaluate import run_episode
     from signvla.sim.tabletop import rotate_180
 
@@ -92,7 +97,6 @@ def record_episode(env, policy, init_state: int, noise: float = 0.0, seed: int =
         for feat, key in IMAGE_FEATURES.items():
             frames[feat].append(rotate_180(obs[key]))
 
-    perturb = None
     if noise > 0:
         rng = np.random.default_rng([int(seed), int(env.task.task_id), int(init_state)])
 
