@@ -244,6 +244,21 @@ def test_dart_demo_records_clean_labels_and_task_positions():
     assert np.abs(noisy["actions"]).max() <= 1.0
 
 
+def test_task_positions_of_a_move_task_point_where_the_object_must_go():
+    from signvla.sim.collect import task_positions
+    from signvla.sim.suites import MOVE_DISTANCE
+
+    env = TabletopEnv("goal", 2, SimConfig(render=False))  # move the apple to the left
+    try:
+        obs = env.reset(0)
+        pos = task_positions(env, obs)
+    finally:
+        env.close()
+    np.testing.assert_allclose(pos[:3], obs["apple_pos"], atol=1e-6)
+    np.testing.assert_allclose(pos[3:], obs["apple_pos"] + np.array([0.0, -MOVE_DISTANCE, 0.0]), atol=1e-6)
+    assert task_positions(env, {k: v for k, v in obs.items() if not k.endswith("_pos")}) is None
+
+
 def test_cli_list_and_render(tmp_path, capsys):
     from signvla.cli import main
 
