@@ -244,6 +244,16 @@ def test_interrupted_then_resumed_equals_uninterrupted(data, tmp_path):
         lv.train(data, tmp_path / "cut", replace(cfg, seed=1))
 
 
+def test_fine_tuning_starts_from_the_init_checkpoint(trained, data, tmp_path):
+    cfg = replace(CFG, epochs=1)
+    scratch = lv.train(data, tmp_path / "scratch", cfg)
+    tuned = lv.train(data, tmp_path / "tuned", cfg, init=trained)
+    assert tuned["history"][0]["loss"] < 0.5 * scratch["history"][0]["loss"]
+    assert lv.read_meta(tmp_path / "tuned")["train"]["init"] == str(trained)
+    with pytest.raises(InputError, match="architecture differs"):
+        lv.train(data, tmp_path / "other", replace(cfg, hidden=CFG.hidden * 2), init=trained)
+
+
 def test_same_seed_same_weights_other_seed_differs(data, tmp_path):
     cfg = replace(CFG, epochs=1)
     for name, seed in (("a", 0), ("b", 0), ("c", 1)):

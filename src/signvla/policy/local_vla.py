@@ -593,11 +593,14 @@ def _lr_at(cfg: LocalVLAConfig, step: int, total: int) -> float:
 
 def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
           sources: Sequence[str] = (), progress: Callable | None = None,
-          stop_after_steps: int | None = None, save_every_steps: int = 200) -> dict[str, Any]:
+          stop_after_steps: int | None = None, save_every_steps: int = 200,
+          init: str | os.PathLike | None = None) -> dict[str, Any]:
     """Behaviour cloning with an L1 loss on the (H, 7) chunk; resumes from ``out`` if it holds
     a checkpoint of the same config and data. The batch order and augmentation of step ``s``
     are drawn from ``(seed, epoch, s)``, so a resumed run is bit-identical to an uninterrupted
-    one. ``stop_after_steps`` ends early (tests; a stand-in for a kill)."""
+    one. ``stop_after_steps`` ends early (tests; a stand-in for a kill). ``init`` starts from
+    another checkpoint's weights (same architecture and vocabulary: fine-tuning, e.g. after a
+    DAgger round) instead of a random initialisation; its state standardisation is kept."""
     torch = require("torch", purpose="training the local VLA policy")
     torch.set_num_threads(int(cfg.threads))
     out = Path(out)
@@ -631,6 +634,18 @@ def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
         optim.load_state_dict(ts["optimizer"])
         step, history, wall = int(meta["train"]["step"]), list(meta["train"]["history"]), \
             float(meta["train"]["wall_s"])
+    elif init is not None:
+        src = _resolve_checkpoint(init)
+        src_meta = read_meta(src)
+        arch = ("image_size", "use_wrist", "horizon", "channels", "text_dim", "max_tokens", "hidden")
+        mine = cfg.to_dict()
+        diff = [k for k in arch if src_meta["config"].get(k) != mine[k]]
+        if (cfg.aux_weight > 0) != (float(src_meta["config"].get("aux_weight", 0.0)) > 0):
+            diff.append("aux_weight (on/off)")
+        if diff or list(src_meta["vocab"]) != vocab:
+            raise InputError(f"--init {init}: its architecture differs in {diff or ['vocabulary']}; "
+                             "fine-tune only from a checkpoint of the same preset and instructions")
+        model.load_state_dict(torch.load(src / WEIGHTS_FILE, map_location="cpu", weights_only=True))
     else:
         mean = data.states.mean(0)
         std = np.maximum(data.states.std(0), 1e-3)
@@ -649,7 +664,8 @@ def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
                 "train": {"step": step, "total_steps": total, "epoch": step // steps_per_epoch,
                           "epochs": cfg.epochs, "steps_per_epoch": steps_per_epoch,
                           "history": history, "wall_s": round(wall, 2), "data": fingerprint,
-                          "sources": [str(s) for s in sources], "synthetic_demos": True}}
+                          "sources": [str(s) for s in sources], "synthetic_demos": True,
+                          "init": str(init) if init is not None else None}}
 
     bar = progress(total) if progress else None
     if bar is not None and step:
@@ -780,6 +796,8 @@ def add_train_policy_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default 1)")
     p.add_argument("--max-episodes", type=int, default=None,
                    help="use only the first N episodes of each folder (quick runs)")
+    p.add_argument("--init", default=None,
+                   help="start from this checkpoint's weights (fine-tuning, e.g. after a DAgger round)")
 
 
 def cmd_train_policy(args: argparse.Namespace) -> dict[str, Any]:
@@ -801,7 +819,8 @@ def cmd_train_policy(args: argparse.Namespace) -> dict[str, Any]:
                       max_episodes=args.max_episodes)
     info(f"{data.episodes} demo episodes, {len(data)} frames, {len(data.instructions)} instructions "
          f"(synthetic expert demos); training preset {args.preset!r} for {cfg.epochs} epochs")
-    res = train(data, args.out, cfg, sources=args.data, progress=_bar("training", args.quiet))
+    res = train(data, args.out, cfg, sources=args.data, progress=_bar("training", args.quiet),
+                init=args.init)
     res["total_wall_s"] = round(time.perf_counter() - t0, 2)
     last = res["history"][-1]["loss"] if res.get("history") else None
     info(f"checkpoint {args.out}: step {res['step']}/{res['total_steps']}, last epoch loss {last}, "
