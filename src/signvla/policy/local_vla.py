@@ -39,7 +39,7 @@ import numpy as np
 
 from signvla._optional import require
 from signvla.errors import InputError
-from signvla.policy.base import Observation, PolicyError, PolicyMetadata
+from signvla.policy.base import NOOP_ACTION, Observation, PolicyError, PolicyMetadata
 
 CHECKPOINT_FORMAT = "signvla-local-vla/1"
 WEIGHTS_FILE = "model.pt"  # tensors only (state_dict), loaded with weights_only=True
@@ -313,7 +313,10 @@ def _collect_job(suite: str, task_id: int, ks: list[int], image_size: int, noise
             def run_student(a: np.ndarray, rng: np.random.Generator = rng) -> np.ndarray:
                 # the student acts every step (its chunk timing stays its own); the expert's
                 # label is recorded either way; with probability beta the expert's action runs
-                mine = student.act(expert.obs, expert.instruction)
+                try:
+                    mine = student.act(expert.obs, expert.instruction)
+                except PolicyError:
+                    mine = NOOP_ACTION  # a failing learner holds still, as in evaluation
                 return a if rng.random() < beta else mine
 
             rec = record_episode(env, expert, k, perturb=run_student)
