@@ -118,8 +118,9 @@ def test_video_dataset_and_stream_cli(tmp_path, monkeypatch, capsys):
 def test_real_mediapipe_on_the_rendered_signer():
     """Issue 3's targets on a small fixed sample (every 6th command sign, one signer): mean
     landmark error <= 10% of the hand's bbox diagonal, and detection >= 80% of in-view
-    hand-frames, at MediaPipe's default thresholds. The error target holds; detection is just
-    below target (79.9% over the whole lexicon, docs/synthetic.md), so this asserts a 60% floor
+    hand-frames, at MediaPipe's default thresholds. The error target holds; detection is
+    below target (76.6% over the whole lexicon and four signers, docs/synthetic.md; this small
+    sample happens to reach 80%), so this asserts a 60% floor
     against regressions and reports the 80% target as an expected failure until the renderer
     reaches it."""
     from signvla.data.synth.check import DETECTION_TARGET, ERROR_TARGET, check_render
