@@ -103,7 +103,7 @@ def test_config_validation_names_the_bad_value():
         lv.LocalVLAConfig(image_size=8)
     with pytest.raises(ValueError, match="aux_weight"):
         lv.LocalVLAConfig(aux_weight=-1)
-    with pytest.raises(KeyError, match="choose one of: small, wrist, grounded, tiny"):
+    with pytest.raises(KeyError, match="choose one of: small, wrist, grounded, grounded-ema, grounded-rot, tiny"):
         lv.get_preset("huge")
     with pytest.raises(InputError, match="unknown local VLA config field"):
         lv.LocalVLAConfig.from_dict({"bogus": 1})
@@ -185,6 +185,52 @@ def test_auxiliary_loss_learns_where_the_named_object_is(data, tmp_path):
         lv.train(bare, tmp_path / "bare", cfg)
 
 
+def test_rotation_to_grasp_table():
+    """The rotation from a gripper pointing down at yaw c to the grasp at yaw d is a turn of
+    wrap(d - c) about the vertical, for every pair on a grid (and zero when they agree)."""
+    from scipy.spatial.transform import Rotation
+
+    from signvla.policy.scripted import R_DOWN
+
+    grid = np.linspace(-3.0, 3.0, 13)
+    cur, des = (a.ravel() for a in np.meshgrid(grid, grid))
+    r_cur = Rotation.from_euler("z", cur[:, None]) * Rotation.from_matrix(R_DOWN)
+    states = np.zeros((len(cur), 8), np.float32)
+    states[:, 3:6] = r_cur.as_rotvec()
+    got = lv.rotation_to_grasp(states, des)
+    want = (des - cur + np.pi) % (2 * np.pi) - np.pi
+    np.testing.assert_allclose(got[:, :2], 0.0, atol=1e-5)
+    np.testing.assert_allclose(got[:, 2], want, atol=1e-5)
+
+
+def test_auxiliary_rotation_head(data, demos, tmp_path):
+    """aux_rotation adds 3 targets (the turn to the grasp) to the auxiliary head; demos that
+    do not say which layout they are are refused by name; configs check the combination."""
+    rng = np.random.default_rng(0)
+    rot = rng.uniform(-1, 1, (len(data), 3)).astype(np.float32)
+    rot[::5] = np.nan  # unknown frames (after an expert retry) stay out of the loss
+    rdata = replace(data, grasp_rotation=rot)
+    cfg = replace(CFG, aux_weight=1.0, aux_rotation=True, epochs=2)
+    assert rdata.aux_targets(np.arange(4), rotation=True).shape == (4, lv.AUX_DIM + lv.AUX_ROT_DIM)
+    res = lv.train(rdata, tmp_path / "rot", cfg)
+    assert all(np.isfinite(h["aux_loss"]) for h in res["history"])
+    model, meta = lv.load_model(tmp_path / "rot")
+    tok = torch.from_numpy(lv.encode_text(INSTR["red"], meta["vocab"], cfg.max_tokens)[None])
+    with torch.inference_mode():
+        _, aux = model(torch.zeros(1, SIZE, SIZE, 3, dtype=torch.uint8), torch.zeros(1, 8), tok,
+                       return_aux=True)
+    assert aux.shape == (1, lv.AUX_DIM + lv.AUX_ROT_DIM)
+    with pytest.raises(InputError, match="grasp rotation"):
+        lv.train(data, tmp_path / "norot", cfg)  # loaded without the rotation targets
+    with pytest.raises(InputError, match="architecture differs.*aux_rotation"):
+        lv.train(rdata, tmp_path / "mix", replace(cfg, aux_rotation=False), init=tmp_path / "rot")
+    with pytest.raises(ValueError, match="aux_rotation needs aux_weight > 0"):
+        replace(CFG, aux_rotation=True)
+    # the toy demos do not record a suite, task and init state: no expert to ask
+    with pytest.raises(InputError, match="suite, task_id and init_state"):
+        lv.load_demos([demos], SIZE, use_wrist=False, grasp_rotation=True)
+
+
 def test_instruction_changes_the_actions(trained):
     policy = lv.LocalVLAPolicy(trained)
     img, _ = _scene(np.random.default_rng(5))
@@ -227,8 +273,11 @@ def test_checkpoint_round_trip_without_pickle(trained, tmp_path):
         lv.load_model(copy)
 
 
-def test_interrupted_then_resumed_equals_uninterrupted(data, tmp_path):
-    cfg = replace(CFG, epochs=3, shift_pad=2)  # augmentation on: its randomness must resume too
+@pytest.mark.parametrize("ema_decay", [0.0, 0.9], ids=["plain", "ema"])
+def test_interrupted_then_resumed_equals_uninterrupted(data, tmp_path, ema_decay):
+    # augmentation on: its randomness must resume too; with an EMA, both the averaged weights
+    # (the policy) and the trained ones (in the training state) must resume
+    cfg = replace(CFG, epochs=3, shift_pad=2, ema_decay=ema_decay)
     full = lv.train(data, tmp_path / "full", cfg)
     part = lv.train(data, tmp_path / "cut", cfg, stop_after_steps=5, save_every_steps=2)
     assert part["step"] == 5 < full["step"]
@@ -242,6 +291,34 @@ def test_interrupted_then_resumed_equals_uninterrupted(data, tmp_path):
     assert lv.train(data, tmp_path / "cut", cfg)["already_done"] is True
     with pytest.raises(InputError, match="another config or data set"):
         lv.train(data, tmp_path / "cut", replace(cfg, seed=1))
+
+
+def test_ema_policy_is_the_average_of_the_trained_weights(data, tmp_path):
+    cfg = replace(CFG, ema_decay=0.95)
+    lv.train(data, tmp_path / "ema", cfg)
+    lv.train(data, tmp_path / "plain", replace(cfg, ema_decay=0.0))
+    policy = torch.load(tmp_path / "ema" / lv.WEIGHTS_FILE, weights_only=True)
+    raw = torch.load(tmp_path / "ema" / lv.TRAIN_STATE_FILE, weights_only=True)["raw_model"]
+    plain = torch.load(tmp_path / "plain" / lv.WEIGHTS_FILE, weights_only=True)
+    # the averaging does not touch training: the trained weights are the plain run's ...
+    assert all(torch.equal(raw[k], plain[k]) for k in plain)
+    # ... but the policy runs their average: near the last weights, not equal to them
+    floats = [k for k in raw if raw[k].is_floating_point()]
+    diff = max(float((policy[k] - raw[k]).abs().max()) for k in floats)
+    assert 1e-4 < diff < max(float(raw[k].abs().max()) for k in floats)
+    # and the averaged policy works: it points at the named square on fresh scenes
+    pol = lv.LocalVLAPolicy(tmp_path / "ema")
+    rng = np.random.default_rng(7)
+    right = 0
+    for _ in range(10):
+        img, centres = _scene(rng)
+        for colour in COLOURS:
+            other = "blue" if colour == "red" else "red"
+            a = pol.infer(_obs(img, np.zeros(8)), INSTR[colour])[0, :2]
+            right += np.linalg.norm(a - 0.8 * centres[colour]) < np.linalg.norm(a - 0.8 * centres[other])
+    assert right >= 15, right  # of 20; chance is ~10
+    with pytest.raises(ValueError, match=r"ema_decay must be in \[0, 1\), got 1.0"):
+        replace(cfg, ema_decay=1.0)
 
 
 def test_fine_tuning_starts_from_the_init_checkpoint(trained, data, tmp_path):
@@ -347,3 +424,24 @@ def test_dagger_round_the_learner_drives_the_expert_labels(trained, tmp_path):
         lv.collect_demos(out, "object", init_states=[10], learner=str(trained), beta=2.0)
     with pytest.raises(InputError, match="no noise"):
         lv.collect_demos(out, "object", init_states=[10], learner=str(trained), noise=0.3)
+
+
+@pytest.mark.slow
+def test_grasp_rotation_targets_are_what_the_expert_turns_by(tmp_path):
+    """On the real tabletop: the grasp yaw recomputed from a demo's (suite, task, init state)
+    is the one the expert used in that demo, so the rotation target times the expert's gain
+    is its recorded rotation action (wherever that is not clipped)."""
+    pytest.importorskip("robosuite", reason="the tabletop suites need robosuite (extra 'sim')")
+    from signvla.policy.scripted import ExpertConfig
+
+    lv.collect_demos(tmp_path / "d", "object", init_states=[10, 11], tasks=[1], image_size=SIZE)
+    d = lv.load_demos([tmp_path / "d"], SIZE, use_wrist=False, grasp_rotation=True)
+    assert d.grasp_rotation.shape == (len(d), 3)
+    known = ~np.isnan(d.grasp_rotation[:, 0])
+    assert known.mean() > 0.5  # unknown only after an expert retry
+    recorded = d.actions[known, 3:6]
+    predicted = np.clip(ExpertConfig().rot_gain * d.grasp_rotation[known], -1.0, 1.0)
+    np.testing.assert_allclose(predicted, recorded, atol=1e-3)
+    assert np.abs(recorded).max() > 0.5  # the expert did turn (the check is not vacuous)
+    yaws = lv.expert_grasp_yaws([("object", 1, 10), ("object", 1, 11)])
+    assert len(set(np.round(list(yaws.values()), 3))) == 2  # layouts differ, so do the grasps

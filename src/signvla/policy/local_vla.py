@@ -51,6 +51,7 @@ DEMO_AGENT = "observation.images.image"  # LeRobot feature keys
 DEMO_WRIST = "observation.images.wrist_image"
 PAD, UNK = "<pad>", "<unk>"
 AUX_DIM = 6  # object - gripper (3) and goal - gripper (3)
+AUX_ROT_DIM = 3  # with aux_rotation: the rotation from the gripper to the expert's grasp (rad)
 AUX_SCALE = 10.0  # auxiliary targets in decimetres: O(1) values, like the standardised state
 
 
@@ -76,6 +77,13 @@ class LocalVLAConfig:
     threads: int = 1  # torch CPU threads (1 is ~9x more CPU-efficient than 2 on a busy 2-core box)
     aux_weight: float = 0.0  # weight of the auxiliary loss: predict where the task's object and
     #   its goal are relative to the gripper (demos' observation.environment_state); 0 = off
+    aux_rotation: bool = False  # the auxiliary head also predicts the rotation (axis-angle, rad)
+    #   from the gripper to the expert's grasp orientation: the grasp yaw follows the object's
+    #   orientation, which the images show and the state does not (needs demos whose episodes
+    #   name their suite, task and init state, as ours do; see expert_grasp_yaws)
+    ema_decay: float = 0.0  # the policy's weights are this exponential moving average of the
+    #   trained ones (0 = off; 0.999 ~ the last 1000 steps): one step's weights drive a closed
+    #   loop much less reliably than their average
 
     def __post_init__(self) -> None:
         if not 32 <= int(self.image_size) <= 256:
@@ -95,6 +103,11 @@ class LocalVLAConfig:
                 raise ValueError(f"LocalVLAConfig.{name} must be >= 1, got {getattr(self, name)!r}")
         if not 0.0 <= self.aux_weight <= 100.0:
             raise ValueError(f"LocalVLAConfig.aux_weight must be in 0..100, got {self.aux_weight!r}")
+        if self.aux_rotation and self.aux_weight <= 0:
+            raise ValueError("LocalVLAConfig.aux_rotation needs aux_weight > 0 (it is part of the "
+                             f"auxiliary head), got aux_weight={self.aux_weight!r}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"LocalVLAConfig.ema_decay must be in [0, 1), got {self.ema_decay!r}")
         if self.lr <= 0 or self.weight_decay < 0 or self.shift_pad < 0:
             raise ValueError(f"LocalVLAConfig needs lr > 0, weight_decay >= 0, shift_pad >= 0; got "
                              f"{self.lr!r}, {self.weight_decay!r}, {self.shift_pad!r}")
@@ -124,6 +137,11 @@ PRESETS: dict[str, LocalVLAConfig] = {
     # both cameras + the auxiliary "where is the named object, where is its goal" loss, which
     # needs demos with observation.environment_state (collect_demos records it)
     "grounded": LocalVLAConfig(use_wrist=True, aux_weight=0.5, epochs=20),
+    # grounded, whose policy is the moving average of its weights (steadier closed loop)
+    "grounded-ema": LocalVLAConfig(use_wrist=True, aux_weight=0.5, epochs=20, ema_decay=0.999),
+    # grounded-ema whose auxiliary head also says how to turn the gripper for the grasp
+    "grounded-rot": LocalVLAConfig(use_wrist=True, aux_weight=0.5, epochs=20, ema_decay=0.999,
+                                   aux_rotation=True),
     # a tiny network for tests and smoke runs
     "tiny": LocalVLAConfig(channels=(8, 16, 16), text_dim=16, hidden=64, epochs=5, batch_size=32,
                            horizon=4, replan_steps=2),
@@ -193,16 +211,27 @@ class DemoSet:
     instructions: list[str] = field(default_factory=list)
     episodes: int = 0
     env_state: np.ndarray | None = None  # (N, 6) object and goal world positions, if recorded
+    grasp_rotation: np.ndarray | None = None  # (N, 3) gripper -> expert's grasp orientation
+    #   (axis-angle, rad), if load_demos was asked for it; NaN where it is not known (frames
+    #   after an expert retry chose another grasp)
 
-    def aux_targets(self, idx: np.ndarray) -> np.ndarray:
-        """(B, 6): object and goal positions relative to the gripper, in decimetres."""
+    def aux_targets(self, idx: np.ndarray, rotation: bool = False) -> np.ndarray:
+        """(B, 6): object and goal positions relative to the gripper, in decimetres; with
+        ``rotation``, (B, 9): then the rotation to the grasp orientation, in radians (NaN
+        where unknown: leave those out of the loss)."""
+        if rotation and self.grasp_rotation is None:
+            raise InputError("these demos were loaded without the grasp rotation targets "
+                             "(load_demos(..., grasp_rotation=True))")
         if self.env_state is None:
             raise InputError("these demos have no observation.environment_state (object and goal "
                              "positions) for the auxiliary loss; collect them with "
                              "'python -m signvla.policy.local_vla collect', or train with aux_weight 0")
         eef = self.states[idx, :3]
         rel = self.env_state[idx] - np.concatenate([eef, eef], axis=1)
-        return (rel * AUX_SCALE).astype(np.float32)
+        out = (rel * AUX_SCALE).astype(np.float32)
+        if rotation:
+            out = np.concatenate([out, self.grasp_rotation[idx].astype(np.float32)], axis=1)
+        return out
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -217,15 +246,71 @@ class DemoSet:
         return self.actions[steps], valid.astype(np.float32)
 
 
+def rotation_to_grasp(states: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """(N, 3) axis-angle of ``R_des R_cur^T`` with ``R_des = Rz(yaw) R_DOWN``: the rotation
+    the scripted expert's orientation controller drives to zero (its rotation action is this,
+    times a gain, clipped). ``states`` are LIBERO 8-d states (axis-angle at 3:6)."""
+    from scipy.spatial.transform import Rotation
+
+    from signvla.policy.scripted import R_DOWN
+
+    yaw = np.asarray(yaw, np.float64)
+    r_cur = Rotation.from_rotvec(np.asarray(states, np.float64)[:, 3:6])
+    r_des = Rotation.from_euler("z", yaw[:, None]) * Rotation.from_matrix(R_DOWN)
+    return (r_des * r_cur.inv()).as_rotvec().astype(np.float32)
+
+
+def expert_grasp_yaws(episodes: Sequence[tuple[str, int, int]], progress: Callable | None = None
+                      ) -> dict[tuple[str, int, int], float]:
+    """The grasp yaw the scripted expert chooses for each ``(suite, task_id, init_state)``:
+    the layout is reset, LIBERO's wait steps run, and the expert is asked once (it chooses the
+    yaw at its first step, from the object's orientation and the room around it). Privileged,
+    training-time knowledge recomputed from what each demo episode records; a policy never
+    gets it at run time. (An expert retry after a failed grasp may choose another yaw; the
+    first choice is what is returned.)"""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from signvla.policy.scripted import ScriptedPolicy
+    from signvla.sim.evaluate import NUM_WAIT_STEPS
+    from signvla.sim.tabletop import SimConfig, make_env
+
+    keys = sorted(set(episodes))
+    out: dict[tuple[str, int, int], float] = {}
+    bar = progress(len(keys)) if progress else None
+    env, env_key = None, None
+    try:
+        for suite, task_id, k in keys:
+            if env_key != (suite, task_id):  # keys are sorted: one environment per task
+                if env is not None:
+                    env.close()
+                env, env_key = make_env(suite, task_id, SimConfig(render=False)), (suite, task_id)
+            obs = env.reset(k)
+            for _ in range(NUM_WAIT_STEPS):
+                obs, *_ = env.step(NOOP_ACTION)
+            expert = ScriptedPolicy()
+            expert.infer(obs, env.task.instruction)
+            out[(suite, task_id, k)] = float(expert.debug_state()["yaw"])
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if env is not None:
+            env.close()
+        if bar is not None:
+            bar.close()
+    return out
+
+
 def load_demos(roots: Sequence[str | os.PathLike], image_size: int, use_wrist: bool,
-               progress: Callable | None = None, max_episodes: int | None = None) -> DemoSet:
+               progress: Callable | None = None, max_episodes: int | None = None,
+               grasp_rotation: bool = False) -> DemoSet:
     """The episodes of the LeRobot folders ``roots`` (the first ``max_episodes`` of each, or
-    all), frames resized to ``image_size``."""
+    all), frames resized to ``image_size``. ``grasp_rotation`` also computes each frame's
+    rotation to the expert's grasp orientation (:func:`expert_grasp_yaws`; needs episodes
+    that record their suite, task id and init state)."""
     if max_episodes is not None and max_episodes < 1:
         raise InputError(f"max_episodes must be >= 1, got {max_episodes!r}")
     from signvla.sim.lerobot import LeRobotReader
 
-    agent, wrist, states, actions, ends, tids, envs = [], [], [], [], [], [], []
+    agent, wrist, states, actions, ends, tids, envs, where = [], [], [], [], [], [], [], []
     instructions: list[str] = []
     readers = []
     for root in roots:
@@ -254,6 +339,13 @@ def load_demos(roots: Sequence[str | os.PathLike], image_size: int, use_wrist: b
                 states.append(ep.states)
                 actions.append(ep.actions)
                 envs.append(ep.env_state)
+                if grasp_rotation:
+                    x = ep.extra or {}
+                    if not all(k in x for k in ("suite", "task_id", "init_state")):
+                        raise InputError(f"{r.root} episode {i} does not record its suite, task_id and "
+                                         "init_state, which the grasp-rotation targets need (collect "
+                                         "with 'python -m signvla.policy.local_vla collect')")
+                    where.append((str(x["suite"]), int(x["task_id"]), int(x["init_state"]), t))
                 n += t
                 ends.append(np.full(t, n, dtype=np.int64))
                 tids.append(np.full(t, instructions.index(ep.instruction), dtype=np.int64))
@@ -264,9 +356,22 @@ def load_demos(roots: Sequence[str | os.PathLike], image_size: int, use_wrist: b
         if bar is not None:
             bar.close()
     env_state = (np.concatenate(envs).astype(np.float32) if all(e is not None for e in envs) else None)
+    rot = None
+    if grasp_rotation:
+        yaws = expert_grasp_yaws([w[:3] for w in where], progress=progress)
+        per_frame = np.concatenate([np.full(w[3], yaws[w[:3]]) for w in where])
+        rot = rotation_to_grasp(np.concatenate(states), per_frame)
+        # the expert's rotation action is clip(gain * rotation) for the grasp it is aiming at:
+        # where the recorded action disagrees, a retry chose another grasp; unknown there
+        from signvla.policy.scripted import ExpertConfig
+
+        expected = np.clip(ExpertConfig().rot_gain * rot, -1.0, 1.0)
+        bad = np.abs(expected - np.concatenate(actions)[:, 3:6]).max(axis=1) > 1e-3
+        rot[bad] = np.nan
     return DemoSet(np.concatenate(agent), np.concatenate(wrist) if use_wrist else None,
                    np.concatenate(states).astype(np.float32), np.concatenate(actions).astype(np.float32),
-                   np.concatenate(ends), np.concatenate(tids), instructions, episodes, env_state)
+                   np.concatenate(ends), np.concatenate(tids), instructions, episodes, env_state,
+                   rot)
 
 
 class _Watch:
@@ -465,11 +570,12 @@ def build_model(cfg: LocalVLAConfig, vocab_size: int):
             # the auxiliary head says where the named object and its goal are (relative to the
             # gripper); its estimate also feeds the action head, so grounding drives the action
             self.aux = None
+            aux_dim = AUX_DIM + (AUX_ROT_DIM if cfg.aux_rotation else 0)
             if cfg.aux_weight > 0:
                 self.aux = nn.Sequential(nn.Linear(feat + 8 + cfg.hidden, cfg.hidden), nn.ReLU(),
-                                         nn.Linear(cfg.hidden, AUX_DIM))
+                                         nn.Linear(cfg.hidden, aux_dim))
             self.head = nn.Sequential(
-                nn.Linear(feat + 8 + cfg.hidden + (AUX_DIM if self.aux is not None else 0), cfg.hidden),
+                nn.Linear(feat + 8 + cfg.hidden + (aux_dim if self.aux is not None else 0), cfg.hidden),
                 nn.ReLU(),
                 nn.Linear(cfg.hidden, cfg.hidden), nn.ReLU(),
                 nn.Linear(cfg.hidden, cfg.horizon * 7))
@@ -499,9 +605,11 @@ def build_model(cfg: LocalVLAConfig, vocab_size: int):
 
 
 # -- checkpoints -----------------------------------------------------------------------------
-def _save_checkpoint(path: Path, model, optim, meta: dict[str, Any]) -> None:
+def _save_checkpoint(path: Path, model, optim, meta: dict[str, Any], raw=None) -> None:
     """Write the checkpoint folder atomically: a sibling temp folder, then swapped in (the old
-    one survives as ``<name>.old`` until the swap is done, and is used if a kill hits between)."""
+    one survives as ``<name>.old`` until the swap is done, and is used if a kill hits between).
+    ``model`` is what the policy runs (the EMA when there is one); ``raw``, the weights being
+    trained, goes to the training state so that a resumed run goes on from them."""
     import shutil
 
     torch = require("torch")
@@ -514,8 +622,10 @@ def _save_checkpoint(path: Path, model, optim, meta: dict[str, Any]) -> None:
     tmp.mkdir()
     torch.save(model.state_dict(), tmp / WEIGHTS_FILE)
     if optim is not None:
-        torch.save({"optimizer": optim.state_dict(), "step": int(meta["train"]["step"])},
-                   tmp / TRAIN_STATE_FILE)
+        ts = {"optimizer": optim.state_dict(), "step": int(meta["train"]["step"])}
+        if raw is not None:
+            ts["raw_model"] = raw.state_dict()
+        torch.save(ts, tmp / TRAIN_STATE_FILE)
     (tmp / CONFIG_FILE).write_text(json.dumps(meta, indent=2) + "\n")
     if path.exists():
         if old.exists():
@@ -614,13 +724,14 @@ def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
     steps_per_epoch = max(1, n // cfg.batch_size)
     total = steps_per_epoch * cfg.epochs
     if cfg.aux_weight > 0:
-        data.aux_targets(np.arange(1))  # names the missing demo field before any work is done
+        data.aux_targets(np.arange(1), cfg.aux_rotation)  # names a missing demo field before any work
     fingerprint = {"frames": int(n), "episodes": int(data.episodes),
                    "instructions": list(data.instructions),
                    "action_sum": round(float(np.abs(data.actions).sum()), 3)}
     torch.manual_seed(cfg.seed)
     model = build_model(cfg, len(vocab))
     optim = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    ema = build_model(cfg, len(vocab)) if cfg.ema_decay > 0 else None
     step, history, wall = 0, [], 0.0
     if (out / CONFIG_FILE).exists() or out.with_name(out.name + ".old").exists():
         ck = _resolve_checkpoint(out)
@@ -632,8 +743,11 @@ def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
                              "--out, or delete it to start over")
         if meta["train"]["step"] >= total:
             return meta["train"] | {"resumed": True, "already_done": True}
-        model.load_state_dict(torch.load(ck / WEIGHTS_FILE, map_location="cpu", weights_only=True))
+        policy_sd = torch.load(ck / WEIGHTS_FILE, map_location="cpu", weights_only=True)
         ts = torch.load(ck / TRAIN_STATE_FILE, map_location="cpu", weights_only=True)
+        model.load_state_dict(ts["raw_model"] if ema is not None else policy_sd)
+        if ema is not None:
+            ema.load_state_dict(policy_sd)
         optim.load_state_dict(ts["optimizer"])
         step, history, wall = int(meta["train"]["step"]), list(meta["train"]["history"]), \
             float(meta["train"]["wall_s"])
@@ -645,6 +759,8 @@ def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
         diff = [k for k in arch if src_meta["config"].get(k) != mine[k]]
         if (cfg.aux_weight > 0) != (float(src_meta["config"].get("aux_weight", 0.0)) > 0):
             diff.append("aux_weight (on/off)")
+        if cfg.aux_rotation != bool(src_meta["config"].get("aux_rotation", False)):
+            diff.append("aux_rotation")
         if diff or list(src_meta["vocab"]) != vocab:
             raise InputError(f"--init {init}: its architecture differs in {diff or ['vocabulary']}; "
                              "fine-tune only from a checkpoint of the same preset and instructions")
@@ -654,6 +770,8 @@ def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
         std = np.maximum(data.states.std(0), 1e-3)
         model.state_mean.copy_(torch.from_numpy(mean))
         model.state_std.copy_(torch.from_numpy(std))
+    if ema is not None and step == 0:
+        ema.load_state_dict(model.state_dict())
     resumed_from = step
     tokens = torch.from_numpy(np.stack([encode_text(s, vocab, cfg.max_tokens)
                                         for s in data.instructions]))
@@ -693,7 +811,9 @@ def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
             vm = torch.from_numpy(valid)
             loss = (err * vm).sum() / vm.sum().clamp(min=1.0)
             if aux is not None:
-                aux_err = torch.nn.functional.smooth_l1_loss(aux, torch.from_numpy(data.aux_targets(idx)))
+                tgt = torch.from_numpy(data.aux_targets(idx, cfg.aux_rotation))
+                known = ~torch.isnan(tgt)  # rotation targets after an expert retry are unknown
+                aux_err = torch.nn.functional.smooth_l1_loss(aux[known], tgt[known])
                 loss = loss + cfg.aux_weight * aux_err
                 epoch_aux.append(float(aux_err.detach()))
             for g in optim.param_groups:
@@ -701,6 +821,12 @@ def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
             optim.zero_grad(set_to_none=True)
             loss.backward()
             optim.step()
+            if ema is not None:
+                # the usual warm-up: early on, average over the steps there have been
+                d = min(cfg.ema_decay, (1.0 + step) / (10.0 + step))
+                with torch.no_grad():
+                    for pe, pm in zip(ema.parameters(), model.parameters(), strict=True):
+                        pe.lerp_(pm, 1.0 - d)
             step += 1
             epoch_loss.append(float(loss.detach()))
             if bar is not None:
@@ -720,7 +846,10 @@ def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
                 wall += now - t_last
                 t_last = now
                 model.eval()
-                _save_checkpoint(out, model, optim, meta_now())
+                if ema is not None:
+                    _save_checkpoint(out, ema, optim, meta_now(), raw=model)
+                else:
+                    _save_checkpoint(out, model, optim, meta_now())
                 model.train()
             if stopping:
                 break
@@ -796,6 +925,8 @@ def add_train_policy_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch-size", type=int, default=None, help="override the preset's batch size")
     p.add_argument("--lr", type=float, default=None, help="override the preset's learning rate")
     p.add_argument("--seed", type=int, default=None, help="override the preset's seed")
+    p.add_argument("--ema-decay", type=float, default=None,
+                   help="override the preset's weight moving average (0 = off, e.g. 0.999)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default 1)")
     p.add_argument("--max-episodes", type=int, default=None,
                    help="use only the first N episodes of each folder (quick runs)")
@@ -811,7 +942,7 @@ def cmd_train_policy(args: argparse.Namespace) -> dict[str, Any]:
         cfg = get_preset(args.preset)
     except KeyError as exc:
         raise InputError(str(exc.args[0])) from None
-    over = {k: getattr(args, k) for k in ("epochs", "batch_size", "lr", "seed", "threads")
+    over = {k: getattr(args, k) for k in ("epochs", "batch_size", "lr", "seed", "threads", "ema_decay")
             if getattr(args, k) is not None}
     try:
         cfg = replace(cfg, **over)
@@ -819,9 +950,13 @@ def cmd_train_policy(args: argparse.Namespace) -> dict[str, Any]:
         raise InputError(str(exc)) from None
     t0 = time.perf_counter()
     data = load_demos(args.data, cfg.image_size, cfg.use_wrist, progress=_bar("reading demos", args.quiet),
-                      max_episodes=args.max_episodes)
+                      max_episodes=args.max_episodes, grasp_rotation=cfg.aux_rotation)
     info(f"{data.episodes} demo episodes, {len(data)} frames, {len(data.instructions)} instructions "
          f"(synthetic expert demos); training preset {args.preset!r} for {cfg.epochs} epochs")
+    if data.grasp_rotation is not None:
+        known = float(np.mean(~np.isnan(data.grasp_rotation[:, 0])))
+        info(f"grasp-rotation targets known on {known:.1%} of the frames (the rest follow an "
+             "expert retry that chose another grasp, and are left out of that loss)")
     res = train(data, args.out, cfg, sources=args.data, progress=_bar("training", args.quiet),
                 init=args.init)
     res["total_wall_s"] = round(time.perf_counter() - t0, 2)
