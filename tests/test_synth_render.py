@@ -47,6 +47,49 @@ def test_rendered_hands_are_where_the_ground_truth_is(clip):
     assert not changed[:40, :40].any()
 
 
+def test_optical_blur_is_a_normalised_symmetric_lens():
+    """The lens blur keeps a flat image flat, spreads an impulse symmetrically with the
+    sigma asked for, and 0 leaves the frame untouched."""
+    from signvla.data.synth.render import optical_blur
+
+    flat = np.full((20, 30, 3), 137, np.uint8)
+    assert np.array_equal(optical_blur(flat, 1.5), flat)
+    img = np.zeros((41, 41, 3), np.uint8)
+    img[20, 20] = 255
+    out = optical_blur(img, 1.5).astype(float)[..., 0]
+    assert np.allclose(out, out[::-1, :], atol=1) and np.allclose(out, out.T, atol=1)
+    row = out[20] / out[20].sum()
+    sd = np.sqrt((row * (np.arange(41) - 20) ** 2).sum())
+    assert abs(sd - 1.5) < 0.25, sd
+    assert optical_blur(img, 0.0) is img
+
+
+def test_the_camera_records_through_its_lens():
+    """HandRenderer(optics=True) records through each signer's lens blur (drawn per signer
+    from its own seed stream); the default, optics=False, is the pixel-sharp render."""
+    from signvla.data.synth.render import HandRenderer
+
+    signers = [make_signer(i) for i in range(6)]
+    assert all(1.1 <= s.camera_blur <= 1.8 for s in signers)
+    assert len({round(s.camera_blur, 4) for s in signers}) == 6
+    perf = generate_performance("BOOK", make_signer(2), seed=0)
+    i = len(perf) // 2
+    with HandRenderer(perf.signer, optics=True) as lens, HandRenderer(perf.signer) as sharp:
+        a = lens.capture(perf.joints[i], perf.elbows[i], perf.shoulders)
+        b = sharp.capture(perf.joints[i], perf.elbows[i], perf.shoulders)
+        assert np.array_equal(b, sharp.render_frame(perf.joints[i], perf.elbows[i], perf.shoulders))
+
+    def edges(x):
+        return np.abs(np.diff(x.astype(float), axis=1)).mean()
+
+    assert edges(a) < 0.8 * edges(b)  # blurred: weaker pixel-to-pixel edges
+    assert abs(a.astype(float).mean() - b.astype(float).mean()) < 1.0  # same exposure
+    with pytest.raises(Exception, match="camera_blur"):
+        from dataclasses import replace
+
+        replace(make_signer(0), camera_blur=9.0)
+
+
 def test_video_writers_round_trip(clip, tmp_path):
     cv2 = pytest.importorskip("cv2", reason="opencv not installed")
     frames = clip[0][:12]

@@ -493,7 +493,7 @@ def _render_clip(path: Path, fps: int = 15) -> Path:
     perf = stream.performance
     step = int(round(perf.fps / fps))
     with HandRenderer(perf.signer) as r:
-        frames = np.stack([r.render_frame(perf.joints[i], perf.elbows[i], perf.shoulders)
+        frames = np.stack([r.capture(perf.joints[i], perf.elbows[i], perf.shoulders)
                            for i in range(0, len(perf), step)])
     # Two seconds of the last (resting) frame: the fake camera loops, and the loop's restart
     # should not read as a sign.

@@ -52,6 +52,9 @@ def add_synth_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--min-tracking-confidence", type=float, default=0.5, metavar="P",
                    help="MediaPipe's tracking threshold in --check-render (default 0.5, MediaPipe's "
                         "own default; SignVLA's extractor runs at 0.3)")
+    p.add_argument("--camera-blur", action="store_true",
+                   help="in --check-render, render through each signer's camera lens blur "
+                        "(Signer.camera_blur; not yet the default look, docs/synthetic.md)")
 
 
 def _stream(args, root: Path) -> dict:
@@ -94,6 +97,7 @@ def _check(args, root: Path) -> dict:
     summary = check_render(list(COMMAND_SIGNS), list(range(n)), seed=args.seed, reps=args.reps,
                            stride=max(1, args.check_stride),
                            min_tracking_confidence=args.min_tracking_confidence,
+                           optics=args.camera_blur,
                            progress=lambda it: progress(it, desc="render check"))
     table = format_table(summary)
     from signvla.data.synth.dataset import _atomic_text
@@ -103,6 +107,7 @@ def _check(args, root: Path) -> dict:
                                                         "seed": args.seed,
                                                         "min_tracking_confidence":
                                                             args.min_tracking_confidence,
+                                                        "camera_blur": bool(args.camera_blur),
                                                         **summary}, indent=1))
     info(table)
     out = {"out": str(root), "overall": summary["overall"], "files": ["render_check.txt", "render_check.json"]}

@@ -190,9 +190,11 @@ def format_table(summary: dict) -> str:
 
 
 def check_render(glosses: list[str], signers: list, seed: int = 0, reps: int = 1,
-                 stride: int = 1, progress=None, min_tracking_confidence: float = 0.5) -> dict:
+                 stride: int = 1, progress=None, min_tracking_confidence: float = 0.5,
+                 optics: bool = False) -> dict:
     """Render ``glosses`` x ``signers`` x ``reps`` and score MediaPipe on them (at MediaPipe's
-    default thresholds unless told otherwise: the renderer's measure, not the pipeline's)."""
+    default thresholds unless told otherwise: the renderer's measure, not the pipeline's).
+    ``optics`` renders through each signer's camera lens blur (see HandRenderer)."""
     from signvla.data.synth.generate import render_sign, resolve_signer
     from signvla.data.synth.lexicon import get_sign
     from signvla.data.synth.render import HandRenderer
@@ -207,7 +209,7 @@ def check_render(glosses: list[str], signers: list, seed: int = 0, reps: int = 1
             if signer.signer_id not in renderers:
                 for old in renderers.values():
                     old.close()
-                renderers = {signer.signer_id: HandRenderer(signer)}
+                renderers = {signer.signer_id: HandRenderer(signer, optics=optics)}
             frames, truth = render_sign(g, signer, seed=seed, rep=r,
                                         renderer=renderers[signer.signer_id])
             det = MediaPipeHands(min_tracking_confidence=min_tracking_confidence)

@@ -20,8 +20,31 @@ from signvla.data.synth.variation import Signer
 from signvla.errors import SignVLAError
 
 # Bumped whenever the same performance renders to different pixels (caches of rendered clips
-# key on it): 2 = brighter frontal light, sleeves over the forearm.
+# key on it): 2 = brighter frontal light, sleeves over the forearm. (The camera's optical blur,
+# HandRenderer(optics=True), is not the default yet; making it the default will be version 3.)
 RENDER_VERSION = 2
+
+
+def optical_blur(frame: np.ndarray, sigma: float) -> np.ndarray:
+    """A lens's point-spread function as a separable Gaussian (edge pixels repeated), uint8 in
+    and out. numpy only: rendering needs no OpenCV."""
+    if sigma <= 0:
+        return frame
+    radius = max(1, int(np.ceil(3.0 * sigma)))
+    x = np.arange(-radius, radius + 1, dtype=np.float32)
+    k = np.exp(-0.5 * (x / np.float32(sigma)) ** 2)
+    k /= k.sum()
+    out = frame.astype(np.float32)
+    for axis in (0, 1):
+        pad = [(0, 0)] * out.ndim
+        pad[axis] = (radius, radius)
+        p = np.pad(out, pad, mode="edge")
+        n = out.shape[axis]
+        acc = np.zeros_like(out)
+        for i, w in enumerate(k):
+            acc += w * np.take(p, np.arange(i, i + n), axis=axis)
+        out = acc
+    return np.clip(out + 0.5, 0, 255).astype(np.uint8)
 
 
 def _rgb(c) -> str:
@@ -79,11 +102,17 @@ def scene_xml(signer: Signer) -> str:
 class HandRenderer:
     """Renders performances of one signer; reuse it for many clips of the same signer."""
 
-    def __init__(self, signer: Signer, noise: float = 2.0) -> None:
+    def __init__(self, signer: Signer, noise: float = 2.0, optics: bool = False) -> None:
+        """``optics``: record through the camera's lens blur (``signer.camera_blur``), as a real
+        webcam does. MediaPipe finds many more hands through it (docs/synthetic.md), but it is
+        off by default until the embedded live recognizer reads blurred video as well as it
+        reads the pixel-sharp render (it misses a sign of the end-to-end test's MP4 today)."""
         os.environ.setdefault("MUJOCO_GL", "egl")
         self.mj = require("mujoco", purpose="rendering synthetic-signer video")
         self.signer = signer
         self.noise = float(noise)  # sensor noise standard deviation, 8-bit levels
+        # lens blur sigma in pixels (0: pixel-sharp)
+        self.blur = float(signer.camera_blur) * signer.camera.width / 640.0 if optics else 0.0
         try:
             self.model = self.mj.MjModel.from_xml_string(scene_xml(signer))
         except ValueError as exc:  # a malformed scene is a bug here, not the user's input
@@ -215,19 +244,25 @@ class HandRenderer:
             self._hand(scene, joints[h], elbows[h], shoulders[h])
         return r.render().copy()
 
+    def capture(self, joints: np.ndarray, elbows: np.ndarray, shoulders: np.ndarray,
+                rng: np.random.Generator | None = None) -> np.ndarray:
+        """What the camera records of one pose: the rendered scene through the lens (optical
+        blur), then the sensor (noise, when ``rng`` is given)."""
+        frame = optical_blur(self.render_frame(joints, elbows, shoulders), self.blur)
+        if rng is not None and self.noise > 0:
+            noisy = frame.astype(np.float32) + rng.normal(0, self.noise, frame.shape).astype(np.float32)
+            frame = np.clip(noisy, 0, 255).astype(np.uint8)
+        return frame
+
     def render(self, perf: Performance, rng: np.random.Generator | None = None) -> np.ndarray:
-        """All frames (T, H, W, 3) uint8 of a performance, with light sensor noise."""
+        """All frames (T, H, W, 3) uint8 of a performance, as the camera records them."""
         if perf.signer.signer_id != self.signer.signer_id:
             raise SignVLAError(f"renderer was built for {self.signer.signer_id}, "
                                f"not {perf.signer.signer_id}")
         cam = self.signer.camera
         out = np.empty((len(perf), cam.height, cam.width, 3), np.uint8)
         for i in range(len(perf)):
-            frame = self.render_frame(perf.joints[i], perf.elbows[i], perf.shoulders)
-            if rng is not None and self.noise > 0:
-                noisy = frame.astype(np.float32) + rng.normal(0, self.noise, frame.shape).astype(np.float32)
-                frame = np.clip(noisy, 0, 255).astype(np.uint8)
-            out[i] = frame
+            out[i] = self.capture(perf.joints[i], perf.elbows[i], perf.shoulders, rng)
         return out
 
     def close(self) -> None:

@@ -149,7 +149,7 @@ class SyntheticSource:
         k = 0
         while True:
             for i in range(len(perf)):
-                image = self._renderer.render_frame(perf.joints[i], perf.elbows[i], perf.shoulders)
+                image = self._renderer.capture(perf.joints[i], perf.elbows[i], perf.shoulders)
                 yield Frame(image, k / self.fps, k)
                 k += 1
             if not self.loop:

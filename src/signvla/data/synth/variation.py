@@ -62,8 +62,14 @@ class Signer:
     # drawn signer wears long-ish sleeves: MediaPipe finds rendered hands better with a clear
     # cuff at the wrist than with a bare capsule forearm (docs/synthetic.md has the numbers).
     sleeve: float = 0.72
+    # The camera's optical blur: Gaussian sigma in pixels at 640 px image width (scaled with
+    # the width), applied by HandRenderer(optics=True) (not yet the default). Webcams are never
+    # pixel-sharp; MediaPipe finds pixel-sharp renders much worse (docs/synthetic.md).
+    camera_blur: float = 1.4
 
     def __post_init__(self) -> None:
+        if not (0.0 <= self.camera_blur <= 5.0):
+            raise InputError(f"Signer.camera_blur={self.camera_blur} must be in [0, 5] px")
         if not (0.0 <= self.sleeve <= 0.95):
             raise InputError(f"Signer.sleeve={self.sleeve} must be in [0, 0.95] of the forearm")
         for k in ("speed", "amplitude"):
@@ -131,6 +137,7 @@ def make_signer(index: int, seed: int = 0, width: int = 640, height: int = 480,
         ambient=float(u(0.2, 0.4)),
         # its own stream, so adding it left every other drawn attribute as it was
         sleeve=float(rng_for(seed, "sleeve", index).uniform(0.55, 0.85)),
+        camera_blur=float(rng_for(seed, "camera-blur", index).uniform(1.1, 1.8)),
     )
 
 
