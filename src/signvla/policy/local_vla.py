@@ -250,10 +250,11 @@ def rotation_to_grasp(states: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     """(N, 3) axis-angle of ``R_des R_cur^T`` with ``R_des = Rz(yaw) R_DOWN``: the rotation
     the scripted expert's orientation controller drives to zero (its rotation action is this,
     times a gain, clipped). ``states`` are LIBERO 8-d states (axis-angle at 3:6)."""
-    from scipy.spatial.transform import Rotation
-
     from signvla.policy.scripted import R_DOWN
 
+    # scipy comes with the 'sim' extra (robosuite needs it), as do the demos this serves
+    Rotation = require("scipy.spatial.transform", extra="sim",
+                       purpose="grasp-rotation targets").Rotation
     yaw = np.asarray(yaw, np.float64)
     r_cur = Rotation.from_rotvec(np.asarray(states, np.float64)[:, 3:6])
     r_des = Rotation.from_euler("z", yaw[:, None]) * Rotation.from_matrix(R_DOWN)
