@@ -357,22 +357,22 @@ def load_demos(roots: Sequence[str | os.PathLike], image_size: int, use_wrist: b
         if bar is not None:
             bar.close()
     env_state = (np.concatenate(envs).astype(np.float32) if all(e is not None for e in envs) else None)
+    all_states = np.concatenate(states).astype(np.float32)
+    all_actions = np.concatenate(actions).astype(np.float32)
     rot = None
     if grasp_rotation:
         yaws = expert_grasp_yaws([w[:3] for w in where], progress=progress)
         per_frame = np.concatenate([np.full(w[3], yaws[w[:3]]) for w in where])
-        rot = rotation_to_grasp(np.concatenate(states), per_frame)
+        rot = rotation_to_grasp(all_states, per_frame)
         # the expert's rotation action is clip(gain * rotation) for the grasp it is aiming at:
         # where the recorded action disagrees, a retry chose another grasp; unknown there
         from signvla.policy.scripted import ExpertConfig
 
         expected = np.clip(ExpertConfig().rot_gain * rot, -1.0, 1.0)
-        bad = np.abs(expected - np.concatenate(actions)[:, 3:6]).max(axis=1) > 1e-3
-        rot[bad] = np.nan
+        rot[np.abs(expected - all_actions[:, 3:6]).max(axis=1) > 1e-3] = np.nan
     return DemoSet(np.concatenate(agent), np.concatenate(wrist) if use_wrist else None,
-                   np.concatenate(states).astype(np.float32), np.concatenate(actions).astype(np.float32),
-                   np.concatenate(ends), np.concatenate(tids), instructions, episodes, env_state,
-                   rot)
+                   all_states, all_actions, np.concatenate(ends), np.concatenate(tids),
+                   instructions, episodes, env_state, rot)
 
 
 class _Watch:
