@@ -116,6 +116,38 @@ def test_init_states_repeat_and_regenerate(milk_env):
         milk_env.reset(50)
 
 
+def test_layouts_past_the_stored_init_states_extend_them_deterministically(milk_env):
+    """Training layouts k >= 50 come from the same seed as the stored states, are the same
+    whether generated in a used environment or a fresh one, and differ from each other;
+    the stored states are served unchanged (evaluation never sees the extra ones)."""
+    from signvla.policy.local_vla import _layout_env
+    from signvla.sim.init_states import LayoutStates, generate_task_states, load_init_states
+
+    stored = load_init_states("object", 7)
+    states = LayoutStates("object", 7, 53)
+    assert len(states) == 53 and states.num_stored == 50
+    np.testing.assert_array_equal(states[10], stored[10])
+    states.env = milk_env  # generated inside an environment that has already run episodes
+    milk_env.reset(2)
+    milk_env.step(np.array([0.5, 0.5, 0, 0, 0, 0, 1.0]))
+    fresh = generate_task_states("object", 7, n=2, start=51)
+    np.testing.assert_array_equal(states[51], fresh[0])
+    np.testing.assert_array_equal(states[52], fresh[1])
+    assert not np.allclose(states[50], states[51])
+    assert not any(np.allclose(states[51], s) for s in stored)
+    with pytest.raises(IndexError, match="out of range 0..52"):
+        states[53]
+    env = _layout_env("object", 7, 51, SimConfig(render=False))
+    try:
+        obs = env.reset(51)
+        np.testing.assert_allclose(env.flat_state()[1:], fresh[0][1:], atol=1e-9)
+        assert "milk_pos" in obs
+    finally:
+        env.close()
+    with pytest.raises(Exception, match="only for the tabletop suites"):
+        _layout_env("libero_object", 0, 60, SimConfig(render=False))
+
+
 def test_success_predicate_in_simulation(goal_env):
     goal_env.reset(2)
     assert not goal_env.success()

@@ -272,7 +272,7 @@ def expert_grasp_yaws(episodes: Sequence[tuple[str, int, int]], progress: Callab
     os.environ.setdefault("MUJOCO_GL", "egl")
     from signvla.policy.scripted import ScriptedPolicy
     from signvla.sim.evaluate import NUM_WAIT_STEPS
-    from signvla.sim.tabletop import SimConfig, make_env
+    from signvla.sim.tabletop import SimConfig
 
     keys = sorted(set(episodes))
     out: dict[tuple[str, int, int], float] = {}
@@ -283,7 +283,8 @@ def expert_grasp_yaws(episodes: Sequence[tuple[str, int, int]], progress: Callab
             if env_key != (suite, task_id):  # keys are sorted: one environment per task
                 if env is not None:
                     env.close()
-                env, env_key = make_env(suite, task_id, SimConfig(render=False)), (suite, task_id)
+                top = max(kk for ss, tt, kk in keys if (ss, tt) == (suite, task_id))
+                env, env_key = _layout_env(suite, task_id, top, SimConfig(render=False)), (suite, task_id)
             obs = env.reset(k)
             for _ in range(NUM_WAIT_STEPS):
                 obs, *_ = env.step(NOOP_ACTION)
@@ -396,17 +397,35 @@ class _Watch:
         return self.policy.infer(obs, instruction)
 
 
+def _layout_env(suite: str, task_id: int, top: int, config):
+    """An environment whose init states reach ``top``: past the stored ones (LIBERO's 50),
+    further layouts are drawn from the same seed on demand (training data only; evaluation
+    always starts from the stored states)."""
+    from signvla.sim.init_states import NUM_INIT_STATES, LayoutStates
+    from signvla.sim.tabletop import make_env
+
+    if top < NUM_INIT_STATES:
+        return make_env(suite, task_id, config)
+    if suite.startswith("libero_"):
+        raise InputError(f"init state {top} is past LIBERO's stored ones (0..{NUM_INIT_STATES - 1}); "
+                         "extra layouts exist only for the tabletop suites")
+    states = LayoutStates(suite, task_id, top + 1)
+    env = make_env(suite, task_id, config, init_states=states)
+    states.env = env
+    return env
+
+
 def _collect_job(suite: str, task_id: int, ks: list[int], image_size: int, noise: float = 0.0,
                  learner: str | None = None, beta: float = 0.0) -> list[dict]:
     from signvla.policy.registry import make_policy
     from signvla.policy.wrappers import ChunkBroker
     from signvla.sim.collect import record_episode
-    from signvla.sim.tabletop import SimConfig, make_env
+    from signvla.sim.tabletop import SimConfig
 
     os.environ.setdefault("MUJOCO_GL", "egl")
     expert = _Watch(make_policy("scripted"))
     student = ChunkBroker(LocalVLAPolicy(learner)) if learner else None
-    env = make_env(suite, task_id, SimConfig(image_size=image_size, render=True))
+    env = _layout_env(suite, task_id, max(ks), SimConfig(image_size=image_size, render=True))
     out = []
     try:
         for k in ks:
@@ -976,7 +995,9 @@ def _main(argv: Sequence[str] | None = None) -> None:
     c.add_argument("--out", required=True)
     c.add_argument("--suite", default="object")
     c.add_argument("--first", type=int, default=10, help="first init state (eval uses 0..episodes-1)")
-    c.add_argument("--last", type=int, default=49, help="last init state (inclusive)")
+    c.add_argument("--last", type=int, default=49,
+                   help="last init state (inclusive); past 49 (the stored states) further layouts "
+                        "are drawn from the same seed, for training data only")
     c.add_argument("--tasks", default=None, help="comma-separated task ids (default all)")
     c.add_argument("--image-size", type=int, default=64)
     c.add_argument("--workers", type=int, default=1)

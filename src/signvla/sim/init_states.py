@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -31,8 +32,11 @@ def init_states_path(suite: str, directory: Path | None = None) -> Path:
 
 
 def generate_task_states(suite: str, task_id: int, n: int = NUM_INIT_STATES, seed: int = DEFAULT_SEED,
-                         layout: LayoutConfig = LayoutConfig(), env=None) -> np.ndarray:
-    """(n, 1 + nq + nv) settled states of one task; deterministic in (seed, suite, task, k)."""
+                         layout: LayoutConfig = LayoutConfig(), env=None, start: int = 0) -> np.ndarray:
+    """(n, 1 + nq + nv) settled states k = start .. start + n - 1 of one task; deterministic in
+    (seed, suite, task, k)."""
+    if n < 0 or start < 0:
+        raise ValueError(f"generate_task_states needs n >= 0 and start >= 0, got n={n!r}, start={start!r}")
     from signvla.policy.base import NOOP_ACTION
     from signvla.sim.tabletop import SimConfig, TabletopEnv
 
@@ -44,7 +48,7 @@ def generate_task_states(suite: str, task_id: int, n: int = NUM_INIT_STATES, see
                           init_states=np.zeros((1, 1)))
     try:
         states = []
-        for k in range(n):
+        for k in range(start, start + n):
             placement = sample_layout(task, state_rng(seed, suite_index, task_id, k), layout)
             env._env.reset()
             env.place_objects(placement)
@@ -53,7 +57,7 @@ def generate_task_states(suite: str, task_id: int, n: int = NUM_INIT_STATES, see
             s = env.flat_state()
             s[0] = 0.0  # time restarts at zero
             states.append(s)
-        return np.stack(states)
+        return np.stack(states) if states else np.zeros((0, len(env.flat_state())))
     finally:
         if own:
             env.close()
@@ -100,3 +104,42 @@ def load_init_states(suite: str, task_id: int, directory: Path | None = None) ->
         if key not in z:
             raise SignVLAError(f"{path} has no states for task {task_id} of suite {suite!r}")
         return np.array(z[key], dtype=np.float64)
+
+
+
+class LayoutStates(Sequence):
+    """States 0 .. n-1 of a task: the stored ones, then layouts k >= the stored count drawn the
+    same way from the same seed, generated when first asked for (``generate_task_states(start=k)``)
+    and kept. Evaluation uses only the stored states; the extra layouts are for training data (a
+    learned policy that sees a few dozen layouts per task memorises them instead of perceiving
+    the scene). Pass one as a ``TabletopEnv``'s ``init_states`` and set :attr:`env` to that
+    environment so the layouts are generated in it, without building a second one."""
+
+    def __init__(self, suite: str, task_id: int, n: int, directory: Path | None = None) -> None:
+        self.suite, self.task_id = suite, int(task_id)
+        self._stored = load_init_states(suite, task_id, directory)
+        with np.load(init_states_path(suite, directory), allow_pickle=False) as z:
+            self.seed = int(z["seed"]) if "seed" in z else DEFAULT_SEED
+        if n < 1:
+            raise ValueError(f"LayoutStates needs n >= 1, got {n!r}")
+        self._n = max(int(n), len(self._stored))
+        self._extra: dict[int, np.ndarray] = {}
+        self.env = None  # the TabletopEnv to generate layouts in (None: a temporary one)
+
+    @property
+    def num_stored(self) -> int:
+        return len(self._stored)
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getitem__(self, k):  # type: ignore[override]
+        k = int(k)
+        if not 0 <= k < self._n:
+            raise IndexError(f"layout {k} out of range 0..{self._n - 1}")
+        if k < len(self._stored):
+            return self._stored[k]
+        if k not in self._extra:
+            self._extra[k] = generate_task_states(self.suite, self.task_id, 1, self.seed, LayoutConfig(),
+                                                  env=self.env, start=k)[0]
+        return self._extra[k]
