@@ -39,7 +39,7 @@ def streams(suite: str, episodes: int) -> list[dict]:
     return out
 
 
-def render(cache: Path, items: list[dict]) -> None:
+def render(cache: Path, items: list[dict], optics: bool | None = None, via_mp4: bool = False) -> None:
     from signvla.landmarks.extractors import make_extractor
     from signvla.recognition.streamdata import read_rendered_stream
 
@@ -50,8 +50,9 @@ def render(cache: Path, items: list[dict]) -> None:
         if path.exists():
             continue
         ex = ex or make_extractor("hands")
-        seq = read_rendered_stream(it["glosses"], it["signer"], it["seed"], 0, ex, it["name"])
-        seq.meta["extractor"] = ex.name
+        seq = read_rendered_stream(it["glosses"], it["signer"], it["seed"], 0, ex, it["name"],
+                                   optics=optics, via_mp4=via_mp4)
+        seq.meta.update({"extractor": ex.name, "optics": optics})
         seq.save(path)
         print(f"{path}: {it['glosses']} (hands in {seq.present.any(axis=1).mean():.0%} of "
               f"{len(seq)} frames)", file=sys.stderr, flush=True)
@@ -92,9 +93,15 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=1)
     ap.add_argument("--checkpoint", action="append", default=[])
     ap.add_argument("--json", metavar="FILE", help="also write the scores here")
+    ap.add_argument("--camera-blur", action=argparse.BooleanOptionalAction, default=None,
+                    help="render through (or without) the signers' camera lens blur (default: the "
+                         "renderer's default); a cache holds one choice, so name the cache for it")
+    ap.add_argument("--mp4", action="store_true",
+                    help="encode each stream as MP4 and decode it before MediaPipe reads it, as "
+                         "`signvla stream --source clip.mp4` does")
     args = ap.parse_args()
     items = streams(args.suite, args.episodes)
-    render(Path(args.cache), items)
+    render(Path(args.cache), items, args.camera_blur, args.mp4)
     results = []
     for ck in args.checkpoint:
         res = score(Path(args.cache), items, ck)

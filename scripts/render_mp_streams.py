@@ -26,6 +26,11 @@ def main() -> int:
     ap.add_argument("--signers", type=int, default=12)
     ap.add_argument("--vocab", default="signs+idle")
     ap.add_argument("--seed", type=int, default=5)
+    ap.add_argument("--camera-blur", action=argparse.BooleanOptionalAction, default=None,
+                    help="render through (or without) the signers' camera lens blur (default: the "
+                         "renderer's default)")
+    ap.add_argument("--mp4", action="store_true",
+                    help="encode each stream as MP4 and decode it before MediaPipe reads it")
     args = ap.parse_args()
     if args.first_signer + args.signers > 100:
         raise SystemExit("signers >= 100 are held out for evaluation")
@@ -47,7 +52,8 @@ def main() -> int:
         if path.exists():
             continue
         signer = args.first_signer + i % args.signers
-        seq = read_rendered_stream(" ".join(script), signer, args.seed, i, ex, f"synthetic:{i}")
+        seq = read_rendered_stream(" ".join(script), signer, args.seed, i, ex, f"synthetic:{i}",
+                                   optics=args.camera_blur, via_mp4=args.mp4)
         seq.save(path)
         print(f"{path}: {' '.join(script)} (signer {signer}, {len(seq)} frames, "
               f"hands in {seq.present.any(axis=1).mean():.0%})", file=sys.stderr, flush=True)

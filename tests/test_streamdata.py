@@ -83,8 +83,15 @@ def test_a_rendered_stream_read_by_mediapipe_round_trips_into_labelled_windows(t
     ex = make_extractor("hands")
     try:
         seq = read_rendered_stream("CUP BOX", 3, 0, 0, ex, "synthetic:0")
+        coded = read_rendered_stream("CUP BOX", 3, 0, 0, ex, "synthetic:0", via_mp4=True)
     finally:
         ex.close()
+    # through the MP4 codec: the same frames, read with the codec's artefacts
+    assert len(coded) == len(seq) and coded.meta["via_mp4"] and not seq.meta["via_mp4"]
+    assert coded.meta["segments"] == seq.meta["segments"]
+    both = seq.present & coded.present
+    assert both.sum() > 0.5 * seq.present.sum()
+    assert np.median(np.abs(coded.landmarks[both][..., :2] - seq.landmarks[both][..., :2])) < 0.02
     signs = [s for s in seq.meta["segments"] if s["gloss"] != IDLE]
     assert [s["gloss"] for s in signs] == ["CUP", "BOX"] == seq.meta["glosses"]
     assert signs[-1]["end"] <= len(seq) and seq.meta["synthetic"] and seq.meta["signer"] == 3

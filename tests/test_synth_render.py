@@ -65,8 +65,8 @@ def test_optical_blur_is_a_normalised_symmetric_lens():
 
 
 def test_the_camera_records_through_its_lens():
-    """HandRenderer(optics=True) records through each signer's lens blur (drawn per signer
-    from its own seed stream); the default, optics=False, is the pixel-sharp render."""
+    """HandRenderer records through each signer's lens blur by default (drawn per signer from
+    its own seed stream); optics=False is the pixel-sharp render of RENDER_VERSION 2."""
     from signvla.data.synth.render import HandRenderer
 
     signers = [make_signer(i) for i in range(6)]
@@ -74,7 +74,8 @@ def test_the_camera_records_through_its_lens():
     assert len({round(s.camera_blur, 4) for s in signers}) == 6
     perf = generate_performance("BOOK", make_signer(2), seed=0)
     i = len(perf) // 2
-    with HandRenderer(perf.signer, optics=True) as lens, HandRenderer(perf.signer) as sharp:
+    with HandRenderer(perf.signer) as lens, HandRenderer(perf.signer, optics=False) as sharp:
+        assert lens.blur == pytest.approx(perf.signer.camera_blur) and sharp.blur == 0.0
         a = lens.capture(perf.joints[i], perf.elbows[i], perf.shoulders)
         b = sharp.capture(perf.joints[i], perf.elbows[i], perf.shoulders)
         assert np.array_equal(b, sharp.render_frame(perf.joints[i], perf.elbows[i], perf.shoulders))
@@ -98,6 +99,13 @@ def test_video_writers_round_trip(clip, tmp_path):
     assert fps == 30 and back.shape == frames.shape
     assert np.abs(back.astype(int) - frames.astype(int)).mean() < 4  # 4:2:0 chroma loss only
     assert y4m.read_bytes().startswith(b"YUV4MPEG2 W640 H480 F30:1")
+    # An independent decoder (FFmpeg's, through OpenCV) sees the same colours: the file is in
+    # the video range players and Chromium's fake camera assume (full range came out of them
+    # contrast-stretched).
+    cap = cv2.VideoCapture(str(y4m))
+    ok, first = cap.read()
+    cap.release()
+    assert ok and np.abs(first[:, :, ::-1].astype(int) - frames[0].astype(int)).mean() < 3  # 5.9 before
     mp4 = write_mp4(frames, tmp_path / "c.mp4")
     cap = cv2.VideoCapture(str(mp4))
     got = []
@@ -159,13 +167,10 @@ def test_video_dataset_and_stream_cli(tmp_path, monkeypatch, capsys):
 @pytest.mark.mediapipe
 @pytest.mark.skipif(not available("mediapipe"), reason="mediapipe not installed")
 def test_real_mediapipe_on_the_rendered_signer():
-    """Issue 3's targets on a small fixed sample (every 6th command sign, one signer): mean
-    landmark error <= 10% of the hand's bbox diagonal, and detection >= 80% of in-view
-    hand-frames, at MediaPipe's default thresholds. The error target holds; detection is
-    below target (76.6% over the whole lexicon and four signers, docs/synthetic.md; this small
-    sample happens to reach 80%), so this asserts a 60% floor
-    against regressions and reports the 80% target as an expected failure until the renderer
-    reaches it."""
+    """Issue 3's targets on a small fixed sample (every 6th command sign, one signer) of the
+    default renderer (through the camera lens): mean landmark error <= 10% of the hand's bbox
+    diagonal, and detection >= 80% of in-view hand-frames, at MediaPipe's default thresholds
+    (86.5% over the whole lexicon and four signers, docs/synthetic.md; 88.7% on this sample)."""
     from signvla.data.synth.check import DETECTION_TARGET, ERROR_TARGET, check_render
     from signvla.vocab import COMMAND_SIGNS
 
@@ -174,7 +179,4 @@ def test_real_mediapipe_on_the_rendered_signer():
     rates = {g: round(a["detection_rate"], 2) for g, a in summary["per_sign"].items()}
     assert o["hand_frames_in_view"] > 100
     assert o["mean_error_bbox"] <= ERROR_TARGET, summary["per_sign"]
-    assert o["detection_rate"] >= 0.60, rates
-    if o["detection_rate"] < DETECTION_TARGET:
-        pytest.xfail(f"detection {o['detection_rate']:.1%} < {DETECTION_TARGET:.0%} target "
-                     f"(issue 3 renderer target not met yet): {rates}")
+    assert o["detection_rate"] >= DETECTION_TARGET, rates

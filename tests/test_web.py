@@ -506,9 +506,10 @@ def clip():
     pytest.importorskip("mujoco", reason="rendering the synthetic signer needs mujoco")
     from signvla.data.synth.generate import GENERATOR
     from signvla.data.synth.render import RENDER_VERSION
+    from signvla.data.synth.streams import Y4M_VERSION
 
-    key = hashlib.sha256(repr((COMMAND, SIGNER, SIGNER_SEED, GENERATOR, RENDER_VERSION, 15)
-                              ).encode()).hexdigest()
+    key = hashlib.sha256(repr((COMMAND, SIGNER, SIGNER_SEED, GENERATOR, RENDER_VERSION, Y4M_VERSION,
+                               15)).encode()).hexdigest()
     return _render_clip(ROOT / "runs" / "web" / "cache" / f"signer-{key[:12]}.y4m")
 
 

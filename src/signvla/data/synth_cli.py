@@ -52,9 +52,9 @@ def add_synth_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--min-tracking-confidence", type=float, default=0.5, metavar="P",
                    help="MediaPipe's tracking threshold in --check-render (default 0.5, MediaPipe's "
                         "own default; SignVLA's extractor runs at 0.3)")
-    p.add_argument("--camera-blur", action="store_true",
-                   help="in --check-render, render through each signer's camera lens blur "
-                        "(Signer.camera_blur; not yet the default look, docs/synthetic.md)")
+    p.add_argument("--camera-blur", action=argparse.BooleanOptionalAction, default=None,
+                   help="in --check-render, render through (or without) each signer's camera lens "
+                        "blur (Signer.camera_blur; default: the renderer's default, docs/synthetic.md)")
 
 
 def _stream(args, root: Path) -> dict:
@@ -91,6 +91,7 @@ def _stream(args, root: Path) -> dict:
 
 def _check(args, root: Path) -> dict:
     from signvla.data.synth.check import check_render, format_table
+    from signvla.data.synth.render import DEFAULT_OPTICS
     from signvla.vocab import COMMAND_SIGNS
 
     n = args.signers or 2
@@ -107,7 +108,8 @@ def _check(args, root: Path) -> dict:
                                                         "seed": args.seed,
                                                         "min_tracking_confidence":
                                                             args.min_tracking_confidence,
-                                                        "camera_blur": bool(args.camera_blur),
+                                                        "camera_blur": (DEFAULT_OPTICS if args.camera_blur
+                                                                        is None else args.camera_blur),
                                                         **summary}, indent=1))
     info(table)
     out = {"out": str(root), "overall": summary["overall"], "files": ["render_check.txt", "render_check.json"]}

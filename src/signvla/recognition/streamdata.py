@@ -120,19 +120,32 @@ def build_stream_clipset(vocab: Vocabulary, n_streams: int, signers: list[int], 
     return ClipSet(feats, np.asarray(labels, np.int64), samples)
 
 
-def read_rendered_stream(glosses: str, signer: int, seed: int, rep: int, extractor, name: str):
+def read_rendered_stream(glosses: str, signer: int, seed: int, rep: int, extractor, name: str,
+                         optics: bool | None = None, via_mp4: bool = False):
     """Render a SYNTHETIC stream and read it with ``extractor`` (a MediaPipe extractor, reset
     first): the landmarks MediaPipe really reports on it, with the ground-truth timings in
-    ``meta.segments`` (what :func:`mediapipe_stream_clipset` reads back)."""
-    from signvla.data.synth import generate_stream
-    from signvla.landmarks.base import extract_clip
-    from signvla.sources import ArraySource
+    ``meta.segments`` (what :func:`mediapipe_stream_clipset` reads back). ``optics``: the
+    renderer's lens switch (None: its default); ``via_mp4``: encode the frames as the MP4 that
+    ``signvla synth --stream`` writes and read them back first, so the landmarks carry the
+    codec's artefacts too (what ``signvla stream --source clip.mp4`` sees)."""
+    import tempfile
+    from pathlib import Path
 
-    st = generate_stream(glosses, signer=signer, seed=seed, rep=rep, render=True)
+    from signvla.data.synth import generate_stream, write_mp4
+    from signvla.landmarks.base import extract_clip
+    from signvla.sources import ArraySource, VideoFileSource
+
+    st = generate_stream(glosses, signer=signer, seed=seed, rep=rep, render=True, optics=optics)
     extractor.reset()
-    seq = extract_clip(ArraySource(st.frames, fps=st.truth.fps, name=name), extractor)
+    if via_mp4:
+        with tempfile.TemporaryDirectory() as tmp:
+            clip = write_mp4(st.frames, Path(tmp) / f"{name.replace(':', '_')}.mp4", st.truth.fps)
+            seq = extract_clip(VideoFileSource(clip), extractor)
+        seq.source = f"{name} (via MP4)"
+    else:
+        seq = extract_clip(ArraySource(st.frames, fps=st.truth.fps, name=name), extractor)
     seq.meta.update({"segments": st.segments, "glosses": list(st.glosses), "signer": signer,
-                     "synthetic": True})
+                     "synthetic": True, "via_mp4": bool(via_mp4)})
     return seq
 
 

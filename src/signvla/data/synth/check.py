@@ -191,7 +191,7 @@ def format_table(summary: dict) -> str:
 
 def check_render(glosses: list[str], signers: list, seed: int = 0, reps: int = 1,
                  stride: int = 1, progress=None, min_tracking_confidence: float = 0.5,
-                 optics: bool = False) -> dict:
+                 optics: bool | None = None) -> dict:
     """Render ``glosses`` x ``signers`` x ``reps`` and score MediaPipe on them (at MediaPipe's
     default thresholds unless told otherwise: the renderer's measure, not the pipeline's).
     ``optics`` renders through each signer's camera lens blur (see HandRenderer)."""

@@ -20,9 +20,13 @@ from signvla.data.synth.variation import Signer
 from signvla.errors import SignVLAError
 
 # Bumped whenever the same performance renders to different pixels (caches of rendered clips
-# key on it): 2 = brighter frontal light, sleeves over the forearm. (The camera's optical blur,
-# HandRenderer(optics=True), is not the default yet; making it the default will be version 3.)
-RENDER_VERSION = 2
+# key on it): 2 = brighter frontal light, sleeves over the forearm; 3 = through each signer's
+# camera lens (optical blur) by default.
+RENDER_VERSION = 3
+# Whether renderers record through the signer's camera lens (HandRenderer(optics=None) follows
+# this); one switch, so every renderer (clips, streams, the live source, checks) agrees.
+# MediaPipe finds 86.5 % of rendered hands through the lens against 76.6 % pixel-sharp.
+DEFAULT_OPTICS = True
 
 
 def optical_blur(frame: np.ndarray, sigma: float) -> np.ndarray:
@@ -102,16 +106,16 @@ def scene_xml(signer: Signer) -> str:
 class HandRenderer:
     """Renders performances of one signer; reuse it for many clips of the same signer."""
 
-    def __init__(self, signer: Signer, noise: float = 2.0, optics: bool = False) -> None:
+    def __init__(self, signer: Signer, noise: float = 2.0, optics: bool | None = None) -> None:
         """``optics``: record through the camera's lens blur (``signer.camera_blur``), as a real
-        webcam does. MediaPipe finds many more hands through it (docs/synthetic.md), but it is
-        off by default until the embedded live recognizer reads blurred video as well as it
-        reads the pixel-sharp render (it misses a sign of the end-to-end test's MP4 today)."""
+        webcam does: MediaPipe finds many more hands through it (docs/synthetic.md). None
+        follows :data:`DEFAULT_OPTICS` (on); False gives the pixel-sharp render of version 2."""
         os.environ.setdefault("MUJOCO_GL", "egl")
         self.mj = require("mujoco", purpose="rendering synthetic-signer video")
         self.signer = signer
         self.noise = float(noise)  # sensor noise standard deviation, 8-bit levels
         # lens blur sigma in pixels (0: pixel-sharp)
+        optics = DEFAULT_OPTICS if optics is None else bool(optics)
         self.blur = float(signer.camera_blur) * signer.camera.width / 640.0 if optics else 0.0
         try:
             self.model = self.mj.MjModel.from_xml_string(scene_xml(signer))

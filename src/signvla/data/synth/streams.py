@@ -71,11 +71,12 @@ def generate_stream(glosses: str | list[str], signer: Signer | int | str | None 
                     seed: int = 0, rep: int = 0, render: bool = False,
                     gap: tuple[float, float] = (0.5, 1.2), lead: tuple[float, float] = (0.6, 1.0),
                     noise: TrackingNoise | str | None = None,
-                    variation: SampleVariation | None = None) -> Stream:
+                    variation: SampleVariation | None = None, optics: bool | None = None) -> Stream:
     """Signs one after another separated by idle gaps of ``gap`` seconds (drawn per gap; IDLE
     variants drawn too), with ``lead`` seconds of idle before the first and after the last.
 
-    ``noise`` degrades the landmark truth like MediaPipe would (rendered frames never are)."""
+    ``noise`` degrades the landmark truth like MediaPipe would (rendered frames never are);
+    ``optics`` is the renderer's lens switch (None: the renderer's default)."""
     gl = parse_glosses(glosses)
     s = resolve_signer(signer, seed)
     if not (0 <= gap[0] <= gap[1]) or not (0 <= lead[0] <= lead[1]):
@@ -105,7 +106,7 @@ def generate_stream(glosses: str | list[str], signer: Signer | int | str | None 
     if render:
         from signvla.data.synth.render import HandRenderer
 
-        with HandRenderer(s) as r:
+        with HandRenderer(s, optics=optics) as r:
             frames = r.render(perf, rng=sample_rng(s, " ".join(gl), rep, "render"))
     return Stream(gl, perf, truth, perf.segments, frames)
 
@@ -218,7 +219,8 @@ def write_y4m(frames: np.ndarray, path: str | os.PathLike, fps: int = 30) -> Pat
 
     def write(tmp: str) -> None:
         with open(tmp, "wb") as out:
-            out.write(f"YUV4MPEG2 W{w} H{h} F{int(fps)}:1 Ip A1:1 C420jpeg\n".encode("ascii"))
+            out.write(f"YUV4MPEG2 W{w} H{h} F{int(fps)}:1 Ip A1:1 C420jpeg XCOLORRANGE=LIMITED\n"
+                      .encode("ascii"))
             for frame in f:
                 out.write(b"FRAME\n")
                 out.write(rgb_to_i420(frame).tobytes())
@@ -226,13 +228,21 @@ def write_y4m(frames: np.ndarray, path: str | os.PathLike, fps: int = 30) -> Pat
     return _atomic(Path(path), write)
 
 
+# Y4M frames are BT.601 in video ("limited", studio) range: Y 16..235, U/V 16..240. Chromium's
+# fake camera (like most players) decodes I420 that way whatever the header says; frames written
+# in full range came out of it contrast-stretched (blacks crushed, highlights clipped), so the web
+# page saw a harsher picture than the clip holds and MediaPipe read it differently.
+Y4M_VERSION = 2  # 1 = full range (wrong for Chromium); 2 = limited range, XCOLORRANGE=LIMITED
+_Y_SCALE, _C_SCALE = 219.0 / 255.0, 224.0 / 255.0
+
+
 def rgb_to_i420(frame: np.ndarray) -> np.ndarray:
-    """Full-range BT.601 (JPEG) RGB -> planar Y, U, V (4:2:0, chroma averaged over 2x2)."""
+    """RGB -> planar Y, U, V of BT.601 in limited range (4:2:0, chroma averaged over 2x2)."""
     rgb = frame.astype(np.float32)
     r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
-    y = 0.299 * r + 0.587 * g + 0.114 * b
-    u = -0.168736 * r - 0.331264 * g + 0.5 * b + 128
-    v = 0.5 * r - 0.418688 * g - 0.081312 * b + 128
+    y = 16.0 + _Y_SCALE * (0.299 * r + 0.587 * g + 0.114 * b)
+    u = 128.0 + _C_SCALE * (-0.168736 * r - 0.331264 * g + 0.5 * b)
+    v = 128.0 + _C_SCALE * (0.5 * r - 0.418688 * g - 0.081312 * b)
     h, w = y.shape
 
     def sub(c: np.ndarray) -> np.ndarray:
@@ -243,7 +253,8 @@ def rgb_to_i420(frame: np.ndarray) -> np.ndarray:
 
 
 def read_y4m(path: str | os.PathLike) -> tuple[np.ndarray, float]:
-    """Read a 4:2:0 Y4M written by :func:`write_y4m` back to RGB frames (for tests and tools)."""
+    """Read a 4:2:0 Y4M written by :func:`write_y4m` (or any limited-range one, or one tagged
+    ``XCOLORRANGE=FULL``) back to RGB frames (for tests and tools)."""
     data = Path(path).read_bytes()
     nl = data.find(b"\n")
     header = data[:nl].decode("ascii", "replace").split()
@@ -255,6 +266,9 @@ def read_y4m(path: str | os.PathLike) -> tuple[np.ndarray, float]:
         num, den = (int(x) for x in fields.get("F", "30:1").split(":"))
     except (KeyError, ValueError):
         raise InputError(f"{path}: bad Y4M header {header}") from None
+    # limited range unless the header says otherwise (files of Y4M_VERSION 1 said nothing and
+    # were full range: rewrite them)
+    full = fields.get("X", "").upper() == "COLORRANGE=FULL"
     size = w * h * 3 // 2
     frames = []
     pos = nl + 1
@@ -269,6 +283,8 @@ def read_y4m(path: str | os.PathLike) -> tuple[np.ndarray, float]:
         y = buf[:w * h].reshape(h, w).astype(np.float32)
         u = np.repeat(np.repeat(buf[w * h:w * h + size // 6].reshape(h // 2, w // 2), 2, 0), 2, 1) - 128.0
         v = np.repeat(np.repeat(buf[w * h + size // 6:].reshape(h // 2, w // 2), 2, 0), 2, 1) - 128.0
+        if not full:
+            y, u, v = (y - 16.0) / _Y_SCALE, u / _C_SCALE, v / _C_SCALE
         rgb = np.stack([y + 1.402 * v, y - 0.344136 * u - 0.714136 * v, y + 1.772 * u], axis=-1)
         frames.append(np.clip(np.rint(rgb), 0, 255).astype(np.uint8))
     return np.stack(frames), num / den

@@ -63,7 +63,7 @@ class Signer:
     # cuff at the wrist than with a bare capsule forearm (docs/synthetic.md has the numbers).
     sleeve: float = 0.72
     # The camera's optical blur: Gaussian sigma in pixels at 640 px image width (scaled with
-    # the width), applied by HandRenderer(optics=True) (not yet the default). Webcams are never
+    # the width), applied by HandRenderer (on by default; optics=False turns it off). Webcams are never
     # pixel-sharp; MediaPipe finds pixel-sharp renders much worse (docs/synthetic.md).
     camera_blur: float = 1.4
 
