@@ -106,7 +106,6 @@ def load_init_states(suite: str, task_id: int, directory: Path | None = None) ->
         return np.array(z[key], dtype=np.float64)
 
 
-
 class LayoutStates(Sequence):
     """States 0 .. n-1 of a task: the stored ones, then layouts k >= the stored count drawn the
     same way from the same seed, generated when first asked for (``generate_task_states(start=k)``)
