@@ -52,7 +52,7 @@ def render(cache: Path, items: list[dict], optics: bool | None = None, via_mp4: 
         ex = ex or make_extractor("hands")
         seq = read_rendered_stream(it["glosses"], it["signer"], it["seed"], 0, ex, it["name"],
                                    optics=optics, via_mp4=via_mp4)
-        seq.meta.update({"extractor": ex.name, "optics": optics})
+        seq.meta["extractor"] = ex.name
         seq.save(path)
         print(f"{path}: {it['glosses']} (hands in {seq.present.any(axis=1).mean():.0%} of "
               f"{len(seq)} frames)", file=sys.stderr, flush=True)

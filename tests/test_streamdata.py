@@ -88,6 +88,7 @@ def test_a_rendered_stream_read_by_mediapipe_round_trips_into_labelled_windows(t
         ex.close()
     # through the MP4 codec: the same frames, read with the codec's artefacts
     assert len(coded) == len(seq) and coded.meta["via_mp4"] and not seq.meta["via_mp4"]
+    assert seq.meta["optics"] is True  # the default look, recorded as what it was
     assert coded.meta["segments"] == seq.meta["segments"]
     both = seq.present & coded.present
     assert both.sum() > 0.5 * seq.present.sum()

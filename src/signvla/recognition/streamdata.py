@@ -144,8 +144,11 @@ def read_rendered_stream(glosses: str, signer: int, seed: int, rep: int, extract
         seq.source = f"{name} (via MP4)"
     else:
         seq = extract_clip(ArraySource(st.frames, fps=st.truth.fps, name=name), extractor)
+    from signvla.data.synth.render import DEFAULT_OPTICS
+
     seq.meta.update({"segments": st.segments, "glosses": list(st.glosses), "signer": signer,
-                     "synthetic": True, "via_mp4": bool(via_mp4)})
+                     "synthetic": True, "via_mp4": bool(via_mp4),
+                     "optics": DEFAULT_OPTICS if optics is None else bool(optics)})
     return seq
 
 
