@@ -8,6 +8,7 @@ image and the instruction, like grounding an object among distractors in the tab
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -103,6 +104,10 @@ def test_config_validation_names_the_bad_value():
         lv.LocalVLAConfig(image_size=8)
     with pytest.raises(ValueError, match="aux_weight"):
         lv.LocalVLAConfig(aux_weight=-1)
+    with pytest.raises(ValueError, match="gripper_dropout"):
+        lv.LocalVLAConfig(gripper_dropout=1.5)
+    with pytest.raises(ValueError, match="gripper_switch_weight"):
+        lv.LocalVLAConfig(gripper_switch_weight=0.0)
     with pytest.raises(KeyError, match="choose one of: small, wrist, grounded, grounded-ema, grounded-rot, tiny"):
         lv.get_preset("huge")
     with pytest.raises(InputError, match="unknown local VLA config field"):
@@ -123,6 +128,34 @@ def test_shapes_and_range_untrained():
         assert float(out.abs().max()) <= 1.0
     with pytest.raises(ValueError, match="wrist"):
         lv.build_model(replace(CFG, use_wrist=True), 10)(img, torch.zeros(b, 8), tok)
+
+
+def test_gripper_switches_table():
+    # two episodes, gripper commands -1 -1 -1 +1 +1 | -1 -1 +1 +1 +1; a chunk "switches" if
+    # any of its commands differs from the frame before it (the episode's first frame at a start)
+    actions = np.zeros((10, 7), np.float32)
+    actions[:, 6] = [-1, -1, -1, 1, 1, -1, -1, 1, 1, 1]
+    d = lv.DemoSet(agent=np.zeros((10, 1, 1, 3), np.uint8), wrist=None,
+                   states=np.zeros((10, 8), np.float32), actions=actions,
+                   episode_end=np.array([5] * 5 + [10] * 5), text_ids=np.zeros(10, np.int64))
+    got = d.gripper_switches(np.arange(10), 2)
+    assert got.tolist() == [False, False, True, True, False, False, True, True, False, False]
+    # horizon 1: only the frame where the command changes; an episode start never switches
+    assert np.flatnonzero(d.gripper_switches(np.arange(10), 1)).tolist() == [3, 7]
+    # chunks do not look past their episode's end (frame 4's chunk would reach frame 5's -1)
+    assert not d.gripper_switches(np.array([4]), 4)[0]
+
+
+def test_gripper_dropout_one_never_reads_the_opening():
+    m = lv.build_model(replace(CFG, gripper_dropout=1.0), 10).eval()
+    plain = lv.build_model(CFG, 10).eval()
+    img = torch.randint(0, 256, (3, SIZE, SIZE, 3), dtype=torch.uint8)
+    tok = torch.tensor([[2, 3, 4] + [0] * (CFG.max_tokens - 3)] * 3)
+    a, b = torch.zeros(3, 8), torch.zeros(3, 8)
+    b[:, 6:8] = torch.tensor([0.04, -0.04])
+    with torch.no_grad():
+        assert torch.equal(m(img, a, tok), m(img, b, tok))
+        assert not torch.equal(plain(img, a, tok), plain(img, b, tok))
 
 
 def test_demo_chunks_hold_and_mask_past_episode_end(data):
@@ -273,11 +306,23 @@ def test_checkpoint_round_trip_without_pickle(trained, tmp_path):
         lv.load_model(copy)
 
 
-@pytest.mark.parametrize("ema_decay", [0.0, 0.9], ids=["plain", "ema"])
-def test_interrupted_then_resumed_equals_uninterrupted(data, tmp_path, ema_decay):
+@pytest.mark.parametrize("ema_decay,gripper", [(0.0, False), (0.9, False), (0.0, True)],
+                         ids=["plain", "ema", "gripper"])
+def test_interrupted_then_resumed_equals_uninterrupted(data, tmp_path, ema_decay, gripper):
     # augmentation on: its randomness must resume too; with an EMA, both the averaged weights
-    # (the policy) and the trained ones (in the training state) must resume
+    # (the policy) and the trained ones (in the training state) must resume; so must the
+    # gripper-opening dropout's draws
     cfg = replace(CFG, epochs=3, shift_pad=2, ema_decay=ema_decay)
+    if gripper:
+        cfg = replace(cfg, gripper_dropout=0.5, gripper_switch_weight=5.0)
+        # give the toy frames gripper openings to hide and commands that switch mid-episode
+        rng = np.random.default_rng(3)
+        states, actions = data.states.copy(), data.actions.copy()
+        states[:, 6] = rng.uniform(0.0, 0.04, len(states))
+        states[:, 7] = -states[:, 6]
+        actions[3::6, 6] *= -1
+        data = dataclasses.replace(data, states=states, actions=actions)
+        assert data.gripper_switches(np.arange(len(data)), cfg.horizon).any()
     full = lv.train(data, tmp_path / "full", cfg)
     part = lv.train(data, tmp_path / "cut", cfg, stop_after_steps=5, save_every_steps=2)
     assert part["step"] == 5 < full["step"]

@@ -84,6 +84,14 @@ class LocalVLAConfig:
     ema_decay: float = 0.0  # the policy's weights are this exponential moving average of the
     #   trained ones (0 = off; 0.999 ~ the last 1000 steps): one step's weights drive a closed
     #   loop much less reliably than their average
+    gripper_dropout: float = 0.0  # training only: probability that a frame's gripper-opening
+    #   inputs (state dims 6, 7) are replaced by their mean, so the decision to close must also
+    #   be read from the images; the opening alone predicts the expert's gripper command on all
+    #   but the few frames where it switches (a copycat shortcut: the learner, at the object
+    #   with open fingers, keeps them open); 1 = never read it, at inference too
+    gripper_switch_weight: float = 1.0  # training only: loss weight of the gripper dimension on
+    #   chunks in which the expert's gripper command switches (close at the object, open over
+    #   the goal): ~10 % of the frames carry the whole decision of when to grasp
 
     def __post_init__(self) -> None:
         if not 32 <= int(self.image_size) <= 256:
@@ -108,6 +116,11 @@ class LocalVLAConfig:
                              f"auxiliary head), got aux_weight={self.aux_weight!r}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"LocalVLAConfig.ema_decay must be in [0, 1), got {self.ema_decay!r}")
+        if not 0.0 <= self.gripper_dropout <= 1.0:
+            raise ValueError(f"LocalVLAConfig.gripper_dropout must be in 0..1, got {self.gripper_dropout!r}")
+        if not 0.0 < self.gripper_switch_weight <= 100.0:
+            raise ValueError("LocalVLAConfig.gripper_switch_weight must be in (0, 100], got "
+                             f"{self.gripper_switch_weight!r}")
         if self.lr <= 0 or self.weight_decay < 0 or self.shift_pad < 0:
             raise ValueError(f"LocalVLAConfig needs lr > 0, weight_decay >= 0, shift_pad >= 0; got "
                              f"{self.lr!r}, {self.weight_decay!r}, {self.shift_pad!r}")
@@ -244,6 +257,17 @@ class DemoSet:
         valid = steps < end
         steps = np.minimum(steps, end - 1)
         return self.actions[steps], valid.astype(np.float32)
+
+    def gripper_switches(self, idx: np.ndarray, horizon: int) -> np.ndarray:
+        """(B,) bool: the expert's gripper command changes between the frame before ``idx``
+        (same episode) and the end of the chunk, i.e. the chunk holds a grasp or release."""
+        idx = np.asarray(idx, dtype=np.int64)
+        prev = np.maximum(idx - 1, 0)
+        same = (idx > 0) & (self.episode_end[prev] == self.episode_end[idx])
+        first = np.where(same, prev, idx)
+        steps = np.minimum(idx[:, None] + np.arange(horizon)[None], self.episode_end[idx][:, None] - 1)
+        sign = np.sign(self.actions[:, 6])
+        return (sign[steps] != sign[first][:, None]).any(axis=1)
 
 
 def rotation_to_grasp(states: np.ndarray, yaw: np.ndarray) -> np.ndarray:
@@ -614,6 +638,8 @@ def build_model(cfg: LocalVLAConfig, vocab_size: int):
                 if wrist is None:
                     raise ValueError("this model reads the wrist camera; pass wrist images")
                 parts.append(self.wrist(wrist, t))
+            if cfg.gripper_dropout >= 1.0:  # trained without the opening: never read it
+                state = torch.cat([state[:, :6], self.state_mean[6:8].expand(len(state), 2)], dim=1)
             s = (state - self.state_mean) / self.state_std
             x = torch.cat([*parts, s, t], dim=-1)
             aux = self.aux(x) if self.aux is not None else None
@@ -825,9 +851,20 @@ def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
             ti = torch.from_numpy(idx)
             a = _shift(torch, agent[ti], cfg.shift_pad, gen)
             w = _shift(torch, wrist[ti], cfg.shift_pad, gen) if wrist is not None else None
-            pred, aux = model(a, states[ti], tokens[torch.from_numpy(data.text_ids[idx])], w,
+            st = states[ti]
+            if cfg.gripper_dropout > 0:
+                drop = torch.rand(len(idx), generator=gen) < cfg.gripper_dropout
+                st = st.clone()
+                st[drop, 6:8] = model.state_mean[6:8]
+            pred, aux = model(a, st, tokens[torch.from_numpy(data.text_ids[idx])], w,
                               return_aux=True)
-            err = (pred - torch.from_numpy(target)).abs().mean(-1)
+            diff = (pred - torch.from_numpy(target)).abs()
+            if cfg.gripper_switch_weight != 1.0:
+                dim_w = torch.ones(len(idx), 1, 7)
+                dim_w[torch.from_numpy(data.gripper_switches(idx, cfg.horizon)), :, 6] = \
+                    cfg.gripper_switch_weight
+                diff = diff * dim_w
+            err = diff.mean(-1)
             vm = torch.from_numpy(valid)
             loss = (err * vm).sum() / vm.sum().clamp(min=1.0)
             if aux is not None:
@@ -948,6 +985,10 @@ def add_train_policy_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ema-decay", type=float, default=None,
                    help="override the preset's weight moving average (0 = off, e.g. 0.999)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default 1)")
+    p.add_argument("--gripper-dropout", type=float, default=None,
+                   help="override: probability of hiding the gripper opening from a training frame")
+    p.add_argument("--gripper-switch-weight", type=float, default=None,
+                   help="override: loss weight of the gripper on chunks where the expert grasps/releases")
     p.add_argument("--max-episodes", type=int, default=None,
                    help="use only the first N episodes of each folder (quick runs)")
     p.add_argument("--init", default=None,
@@ -962,7 +1003,8 @@ def cmd_train_policy(args: argparse.Namespace) -> dict[str, Any]:
         cfg = get_preset(args.preset)
     except KeyError as exc:
         raise InputError(str(exc.args[0])) from None
-    over = {k: getattr(args, k) for k in ("epochs", "batch_size", "lr", "seed", "threads", "ema_decay")
+    over = {k: getattr(args, k) for k in ("epochs", "batch_size", "lr", "seed", "threads", "ema_decay",
+                                          "gripper_dropout", "gripper_switch_weight")
             if getattr(args, k) is not None}
     try:
         cfg = replace(cfg, **over)
