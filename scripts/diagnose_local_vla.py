@@ -4,7 +4,9 @@ expert's phase and where the named object is relative to the gripper (SYNTHETIC 
 
     .venv/bin/python scripts/diagnose_local_vla.py runs/local_vla2/ckpt_d2 --task 1 --init 0
 
-docs/local_vla.md shows what this found (the learner does not turn the gripper to the grasp).
+docs/local_vla.md shows what this found (the learner does not turn the gripper to the grasp;
+with ``--probe-gripper``: at the object, the learner keeps the fingers open because they are
+open, a copycat of the gripper-opening input).
 """
 
 from __future__ import annotations
@@ -22,6 +24,9 @@ def main() -> None:
     p.add_argument("--task", type=int, default=0)
     p.add_argument("--init", type=int, default=0, help="init state (eval uses 0..9)")
     p.add_argument("--every", type=int, default=8, help="print every N-th step")
+    p.add_argument("--probe-gripper", action="store_true",
+                   help="on steps where the expert closes and the learner does not, also show the "
+                        "learner's gripper chunk with its inputs changed one at a time")
     a = p.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
     from signvla.policy.local_vla import LocalVLAPolicy, _Watch
@@ -34,9 +39,12 @@ def main() -> None:
     learner = ChunkBroker(LocalVLAPolicy(a.checkpoint))
     env = make_env(a.suite, a.task, SimConfig(image_size=64, render=True))
     log = []
+    stuck = []  # observations where the expert closes the gripper and the learner keeps it open
 
     def drive(label: np.ndarray) -> np.ndarray:
         mine = learner.act(expert.obs, expert.instruction)
+        if label[6] > 0 > mine[6]:
+            stuck.append(dict(expert.obs))
         eef = np.asarray(expert.obs["robot0_eef_pos"])
         log.append((expert.policy.debug_state()["phase"], label.copy(), mine.copy(),
                     task_positions(env, expert.obs)[:3] - eef))
@@ -52,6 +60,38 @@ def main() -> None:
         ph, e, m, rel = log[t]
         print(f"{t:4d} {ph:10s} {np.array2string(e, precision=2, suppress_small=True):42s} "
               f"{np.array2string(m, precision=2, suppress_small=True):42s} {np.round(rel * 100, 1)}")
+    if a.probe_gripper:
+        probe_gripper(learner.policy, expert.instruction, stuck[::max(1, len(stuck) // 4)][:4])
+
+
+def probe_gripper(policy, instruction: str, observations: list) -> None:
+    """The learner's gripper commands over its chunk (-1 open, +1 close) at a stuck step, as
+    is and with one input changed: which input keeps the fingers open?"""
+    import torch
+
+    from signvla.policy.local_vla import AGENT_KEY, WRIST_KEY, obs_image
+    from signvla.sim.lerobot import libero_state
+
+    size = policy.cfg.image_size
+    print(f"\n{len(observations)} stuck steps probed (expert closes, learner keeps the gripper open)")
+    for obs in observations:
+        state = libero_state(obs).astype(np.float32)
+        agent, wrist = obs_image(obs, AGENT_KEY, size), obs_image(obs, WRIST_KEY, size)
+        closed, lower = state.copy(), state.copy()
+        closed[6:8] = 0.0
+        lower[2] -= 0.02
+        cases = {"as is": (agent, state, wrist), "opening reads closed": (agent, closed, wrist),
+                 "gripper 2 cm lower": (agent, lower, wrist),
+                 "agent view black": (np.zeros_like(agent), state, wrist)}
+        if policy.cfg.use_wrist:
+            cases["wrist view black"] = (agent, state, np.zeros_like(wrist))
+        print(f"gripper opening {np.round(state[6:8], 4)}, eef z {state[2]:.3f}")
+        for name, (ag, st, wr) in cases.items():
+            with torch.inference_mode():
+                out = policy.model(torch.from_numpy(ag[None]), torch.from_numpy(st[None]),
+                                   policy._text(instruction),
+                                   torch.from_numpy(wr[None]) if policy.cfg.use_wrist else None)
+            print(f"  {name:22s} {np.array2string(out[0, :, 6].numpy(), precision=2)}")
 
 
 if __name__ == "__main__":

@@ -451,10 +451,10 @@ def test_dagger_round_the_learner_drives_the_expert_labels(trained, tmp_path):
 
     out = tmp_path / "dagger"
     res = lv.collect_demos(out, "object", init_states=[10], tasks=[6], image_size=SIZE,
-                           learner=str(trained), beta=0.5)
+                           learner=str(trained), beta=0.5, replan_steps=1)
     assert res["recorded"] == 1  # kept whether or not the toy learner succeeded
     ep = LeRobotReader(out).read(0)
-    assert ep.extra["dagger"]["beta"] == 0.5 and ep.extra["dagger"]["learner"] == str(trained)
+    assert ep.extra["dagger"] == {"learner": str(trained), "beta": 0.5, "replan_steps": 1}
     assert ep.env_state is not None and ep.env_state.shape == (len(ep.actions), 6)
     assert set(np.unique(ep.actions[:, 6])) <= {-1.0, 1.0}  # the expert's binary gripper labels
     expert = lv.collect_demos(tmp_path / "expert", "object", init_states=[10], tasks=[6],
@@ -469,6 +469,8 @@ def test_dagger_round_the_learner_drives_the_expert_labels(trained, tmp_path):
         lv.collect_demos(out, "object", init_states=[10], learner=str(trained), beta=2.0)
     with pytest.raises(InputError, match="no noise"):
         lv.collect_demos(out, "object", init_states=[10], learner=str(trained), noise=0.3)
+    with pytest.raises(InputError, match="replan_steps"):
+        lv.collect_demos(out, "object", init_states=[10], replan_steps=8)
 
 
 @pytest.mark.slow

@@ -440,7 +440,8 @@ def _layout_env(suite: str, task_id: int, top: int, config):
 
 
 def _collect_job(suite: str, task_id: int, ks: list[int], image_size: int, noise: float = 0.0,
-                 learner: str | None = None, beta: float = 0.0) -> list[dict]:
+                 learner: str | None = None, beta: float = 0.0,
+                 replan_steps: int | None = None) -> list[dict]:
     from signvla.policy.registry import make_policy
     from signvla.policy.wrappers import ChunkBroker
     from signvla.sim.collect import record_episode
@@ -448,7 +449,7 @@ def _collect_job(suite: str, task_id: int, ks: list[int], image_size: int, noise
 
     os.environ.setdefault("MUJOCO_GL", "egl")
     expert = _Watch(make_policy("scripted"))
-    student = ChunkBroker(LocalVLAPolicy(learner)) if learner else None
+    student = ChunkBroker(LocalVLAPolicy(learner), replan_steps) if learner else None
     env = _layout_env(suite, task_id, max(ks), SimConfig(image_size=image_size, render=True))
     out = []
     try:
@@ -469,7 +470,8 @@ def _collect_job(suite: str, task_id: int, ks: list[int], image_size: int, noise
                 return a if rng.random() < beta else mine
 
             rec = record_episode(env, expert, k, perturb=run_student)
-            rec["dagger"] = {"learner": str(learner), "beta": float(beta)}
+            rec["dagger"] = {"learner": str(learner), "beta": float(beta),
+                             "replan_steps": replan_steps}
             out.append(rec)
         return out
     finally:
@@ -479,7 +481,8 @@ def _collect_job(suite: str, task_id: int, ks: list[int], image_size: int, noise
 def collect_demos(out: str | os.PathLike, suite: str = "object", init_states: Sequence[int] = range(10, 50),
                   tasks: Sequence[int] | None = None, image_size: int = 64, workers: int = 1,
                   per_job: int = 2, progress: Callable | None = None, noise: float = 0.0,
-                  learner: str | None = None, beta: float = 0.0) -> dict[str, Any]:
+                  learner: str | None = None, beta: float = 0.0,
+                  replan_steps: int | None = None) -> dict[str, Any]:
     """Expert demos from chosen init states, e.g. 10..49, so that ``signvla sim eval
     --episodes 10`` (init states 0..9) measures held-out layouts. Same LeRobot writer and
     episode recorder as ``signvla sim collect`` (which always records states 0..N-1); jobs go
@@ -491,7 +494,9 @@ def collect_demos(out: str | os.PathLike, suite: str = "object", init_states: Se
     ``learner`` (a local VLA checkpoint) makes it a DAgger round (Ross et al. 2011): the learner
     drives the robot (the expert's own action runs with probability ``beta``) while the
     expert labels every state the learner reaches; failed episodes are kept too, since their
-    labels are what the learner must learn (how to recover from where it went wrong)."""
+    labels are what the learner must learn (how to recover from where it went wrong).
+    ``replan_steps`` is how many actions of each learner chunk run before it is asked again
+    (None: the checkpoint's advice); use what evaluation will use."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     from signvla.sim.lerobot import LeRobotWriter
@@ -501,6 +506,8 @@ def collect_demos(out: str | os.PathLike, suite: str = "object", init_states: Se
         raise InputError(f"noise must be in 0..1 (action units), got {noise!r}")
     if not 0.0 <= beta <= 1.0:
         raise InputError(f"beta must be in 0..1, got {beta!r}")
+    if replan_steps is not None and (learner is None or replan_steps < 1):
+        raise InputError(f"replan_steps ({replan_steps!r}) needs a learner and must be >= 1")
     if learner is not None:
         if noise > 0:
             raise InputError("a DAgger round (learner) takes no noise")
@@ -537,13 +544,14 @@ def collect_demos(out: str | os.PathLike, suite: str = "object", init_states: Se
     try:
         if workers == 1:
             for job in jobs:
-                for rec in _collect_job(*job, image_size, noise, learner, beta):
+                for rec in _collect_job(*job, image_size, noise, learner, beta, replan_steps):
                     write(rec)
         else:
             import multiprocessing as mp
 
             with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
-                futs = [ex.submit(_collect_job, *job, image_size, noise, learner, beta) for job in jobs]
+                futs = [ex.submit(_collect_job, *job, image_size, noise, learner, beta, replan_steps)
+                        for job in jobs]
                 for f in as_completed(futs):
                     for rec in f.result():
                         write(rec)
@@ -1050,10 +1058,13 @@ def _main(argv: Sequence[str] | None = None) -> None:
                    help="DAgger round: this local VLA checkpoint drives, the expert labels")
     c.add_argument("--beta", type=float, default=0.0,
                    help="DAgger: probability that the expert's own action runs at a step")
+    c.add_argument("--replan-steps", type=int, default=None,
+                   help="DAgger: learner actions executed per chunk (default: the checkpoint's advice)")
     a = p.parse_args(argv)
     tasks = [int(t) for t in a.tasks.split(",")] if a.tasks else None
     res = collect_demos(a.out, a.suite, range(a.first, a.last + 1), tasks, a.image_size, a.workers,
-                        progress=_bar("demos", False), noise=a.noise, learner=a.learner, beta=a.beta)
+                        progress=_bar("demos", False), noise=a.noise, learner=a.learner, beta=a.beta,
+                        replan_steps=a.replan_steps)
     info(to_json(res))
 
 
