@@ -24,6 +24,8 @@ def main() -> None:
     p.add_argument("--task", type=int, default=0)
     p.add_argument("--init", type=int, default=0, help="init state (eval uses 0..9)")
     p.add_argument("--every", type=int, default=8, help="print every N-th step")
+    p.add_argument("--replan-steps", type=int, default=None,
+                   help="actions executed per chunk (default: the checkpoint's advice)")
     p.add_argument("--probe-gripper", action="store_true",
                    help="on steps where the expert closes and the learner does not, also show the "
                         "learner's gripper chunk with its inputs changed one at a time")
@@ -36,7 +38,7 @@ def main() -> None:
     from signvla.sim.tabletop import SimConfig, make_env
 
     expert = _Watch(make_policy("scripted"))
-    learner = ChunkBroker(LocalVLAPolicy(a.checkpoint))
+    learner = ChunkBroker(LocalVLAPolicy(a.checkpoint), a.replan_steps)
     env = make_env(a.suite, a.task, SimConfig(image_size=64, render=True))
     log = []
     stuck = []  # observations where the expert closes the gripper and the learner keeps it open

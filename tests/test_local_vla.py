@@ -108,7 +108,7 @@ def test_config_validation_names_the_bad_value():
         lv.LocalVLAConfig(gripper_dropout=1.5)
     with pytest.raises(ValueError, match="gripper_switch_weight"):
         lv.LocalVLAConfig(gripper_switch_weight=0.0)
-    with pytest.raises(KeyError, match="choose one of: small, wrist, grounded, grounded-ema, grounded-rot, tiny"):
+    with pytest.raises(KeyError, match="choose one of: small, wrist, grounded, grounded-ema, grounded-rot, grounded-grasp, tiny"):
         lv.get_preset("huge")
     with pytest.raises(InputError, match="unknown local VLA config field"):
         lv.LocalVLAConfig.from_dict({"bogus": 1})

@@ -63,7 +63,9 @@ class LocalVLAConfig:
     image_size: int = 64  # square input size; demos/observations are resized to it
     use_wrist: bool = False  # also read the wrist camera (costs one more render per step)
     horizon: int = 8  # H: actions predicted per chunk
-    replan_steps: int = 4  # actions executed per chunk before re-querying (ChunkBroker)
+    replan_steps: int = 8  # actions executed per chunk before re-querying (ChunkBroker); the
+    #   whole chunk: re-planning after 4 of 8 let the learner put the grasp off chunk after
+    #   chunk (each new chunk closed the fingers "in 5 steps"; 46 % -> 62 %, docs/local_vla.md)
     channels: tuple[int, ...] = (16, 32, 32, 32)  # conv widths (stride 2 each, the last stride 1)
     text_dim: int = 64  # word-embedding width of the learned text encoder
     max_tokens: int = 16  # instruction tokens kept (longer ones are cut)
@@ -155,6 +157,11 @@ PRESETS: dict[str, LocalVLAConfig] = {
     # grounded-ema whose auxiliary head also says how to turn the gripper for the grasp
     "grounded-rot": LocalVLAConfig(use_wrist=True, aux_weight=0.5, epochs=20, ema_decay=0.999,
                                    aux_rotation=True),
+    # grounded-ema whose grasp decision comes from the cameras: it never reads the gripper
+    # opening (a copycat shortcut for "keep the fingers as they are") and the chunks where the
+    # expert grasps or releases weigh 5x in the gripper's loss
+    "grounded-grasp": LocalVLAConfig(use_wrist=True, aux_weight=0.5, epochs=20, ema_decay=0.999,
+                                     gripper_dropout=1.0, gripper_switch_weight=5.0),
     # a tiny network for tests and smoke runs
     "tiny": LocalVLAConfig(channels=(8, 16, 16), text_dim=16, hidden=64, epochs=5, batch_size=32,
                            horizon=4, replan_steps=2),
