@@ -86,14 +86,14 @@ class LocalVLAConfig:
     ema_decay: float = 0.0  # the policy's weights are this exponential moving average of the
     #   trained ones (0 = off; 0.999 ~ the last 1000 steps): one step's weights drive a closed
     #   loop much less reliably than their average
-    gripper_dropout: float = 0.0  # training only: probability that a frame's gripper-opening
-    #   inputs (state dims 6, 7) are replaced by their mean, so the decision to close must also
+    gripper_dropout: float = 0.0  # probability that a training frame's gripper-opening inputs
+    #   (state dims 6, 7) are replaced by their mean, so the decision to close must also
     #   be read from the images; the opening alone predicts the expert's gripper command on all
     #   but the few frames where it switches (a copycat shortcut: the learner, at the object
     #   with open fingers, keeps them open); 1 = never read it, at inference too
     gripper_switch_weight: float = 1.0  # training only: loss weight of the gripper dimension on
     #   chunks in which the expert's gripper command switches (close at the object, open over
-    #   the goal): ~10 % of the frames carry the whole decision of when to grasp
+    #   the goal): ~11 % of the frames (H = 8) carry the whole decision of when to grasp
 
     def __post_init__(self) -> None:
         if not 32 <= int(self.image_size) <= 256:
