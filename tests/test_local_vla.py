@@ -8,7 +8,6 @@ image and the instruction, like grounding an object among distractors in the tab
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -321,7 +320,7 @@ def test_interrupted_then_resumed_equals_uninterrupted(data, tmp_path, ema_decay
         states[:, 6] = rng.uniform(0.0, 0.04, len(states))
         states[:, 7] = -states[:, 6]
         actions[3::6, 6] *= -1
-        data = dataclasses.replace(data, states=states, actions=actions)
+        data = replace(data, states=states, actions=actions)
         assert data.gripper_switches(np.arange(len(data)), cfg.horizon).any()
     full = lv.train(data, tmp_path / "full", cfg)
     part = lv.train(data, tmp_path / "cut", cfg, stop_after_steps=5, save_every_steps=2)
