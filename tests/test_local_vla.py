@@ -235,6 +235,76 @@ def test_rotation_to_grasp_table():
     np.testing.assert_allclose(got[:, 2], want, atol=1e-5)
 
 
+def _turned(yaws_deg, close_at) -> tuple[np.ndarray, np.ndarray]:
+    """States pointing down at each yaw (expert convention) and a gripper command that closes
+    at the steps ``close_at`` (open elsewhere)."""
+    from scipy.spatial.transform import Rotation
+
+    from signvla.policy.scripted import R_DOWN
+
+    yaws = np.radians(np.asarray(yaws_deg, float))
+    states = np.zeros((len(yaws), 8), np.float32)
+    states[:, 3:6] = (Rotation.from_euler("z", yaws[:, None]) * Rotation.from_matrix(R_DOWN)).as_rotvec()
+    actions = np.zeros((len(yaws), 7), np.float32)
+    actions[:, 6] = -1.0
+    for a, b in close_at:
+        actions[a:b, 6] = 1.0
+    return states, actions
+
+
+def test_grasp_yaws_at_close_table():
+    """The yaw read back from a demo's state at each close is the one the hand was turned to,
+    for a grid of yaws round the circle; one value per close (a retry closes twice)."""
+    grid = np.arange(-175, 180, 5)
+    for yaw in grid:
+        states, actions = _turned([0, yaw, yaw, yaw, 0, yaw - 30, yaw - 30], [(1, 3), (5, 7)])
+        got = np.degrees(lv.grasp_yaws_at_close(states, actions))
+        want = (np.array([yaw, yaw - 30]) + 180) % 360 - 180
+        np.testing.assert_allclose((got - want + 180) % 360 - 180, 0.0, atol=1e-3)
+    states, actions = _turned([10, 20], [])
+    assert lv.grasp_yaws_at_close(states, actions).shape == (0,)
+
+
+def test_demos_outside_the_expert_yaw_window_are_left_out(tmp_path):
+    """A butter grasp at -80 degrees is the old expert's (window -pi/2) turn: outside the new
+    window -pi/4 (whose expert turns +100 for it), inside the old one; round objects and demos
+    that do not name their task are never left out; load_demos drops exactly those."""
+    from signvla.sim.lerobot import IMAGE_FEATURES, DemoEpisode, LeRobotWriter
+
+    def ep(task_id, yaw, extra=True):
+        states, actions = _turned([0, yaw, yaw], [(2, 3)])
+        x = {"suite": "object", "task_id": task_id, "init_state": 10} if extra else {}
+        return DemoEpisode(0, "pick", states, actions, {}, x)
+
+    new, old = -np.pi / 4, -np.pi / 2
+    butter, soup = 6, 0  # a box and a can in the object suite
+    assert lv.outside_yaw_window(ep(butter, -80), new)
+    assert not lv.outside_yaw_window(ep(butter, -80), old)
+    assert not lv.outside_yaw_window(ep(butter, 100), new)
+    assert lv.outside_yaw_window(ep(butter, 100), old)
+    for yaw in (-40, 0, 60, 125):  # inside [-45, 135) give or take the 10 degree slack
+        assert not lv.outside_yaw_window(ep(butter, yaw), new)
+    assert not lv.outside_yaw_window(ep(soup, -80), new)
+    assert not lv.outside_yaw_window(ep(butter, -80, extra=False), new)
+
+    w = LeRobotWriter(tmp_path / "d", fps=20, image_size=SIZE)
+    frames = {k: np.zeros((3, SIZE, SIZE, 3), np.uint8) for k in IMAGE_FEATURES}
+    for yaw in (-80, 10, 100, -85):
+        e = ep(butter, yaw)
+        w.add_episode("pick up the butter and place it in the basket", frames, e.states, e.actions,
+                      extra=e.extra)
+    kept = lv.load_demos([tmp_path / "d"], SIZE, use_wrist=False, expert_yaw_window=new)
+    assert (kept.episodes, kept.dropped, len(kept)) == (2, 2, 6)
+    np.testing.assert_allclose(np.degrees(lv.grasp_yaws_at_close(kept.states, kept.actions)), [10, 100],
+                               atol=1e-3)
+    assert lv.load_demos([tmp_path / "d"], SIZE, use_wrist=False).dropped == 0
+    w = LeRobotWriter(tmp_path / "old", fps=20, image_size=SIZE)
+    e = ep(butter, -80)
+    w.add_episode("pick up the butter and place it in the basket", frames, e.states, e.actions, extra=e.extra)
+    with pytest.raises(InputError, match="no demo episodes left"):
+        lv.load_demos([tmp_path / "old"], SIZE, use_wrist=False, expert_yaw_window=new)
+
+
 def test_auxiliary_rotation_head(data, demos, tmp_path):
     """aux_rotation adds 3 targets (the turn to the grasp) to the auxiliary head; demos that
     do not say which layout they are are refused by name; configs check the combination."""

@@ -415,3 +415,51 @@ def test_libero_adapter_drives_libero_api(monkeypatch, tmp_path):
     with pytest.raises(InputError, match="init_state 3 out of range"):
         env.reset(3)
     env.close()
+
+
+def _xyzw(yaw: float) -> np.ndarray:
+    return np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])
+
+
+BOXES = [n for n, s in OBJECTS.items() if s.geoms[0].kind == "box" and s.role == "graspable"]
+
+
+@pytest.mark.parametrize("name", BOXES)
+def test_expert_grasp_yaw_is_continuous_in_the_box_orientation(name):
+    """Every grasp the expert may choose for a box, at every orientation a layout can give it,
+    lies >= 15 degrees inside the yaw window: the turn is a continuous function of the box's
+    orientation (no layout where +1 degree turns the hand one way and -1 degree the other)."""
+    from signvla.policy.scripted import ExpertConfig, ScriptedPolicy
+
+    spec = get_object(name)
+    cfg = ExpertConfig()
+    expert = ScriptedPolicy(cfg)
+    edge = math.radians(15)
+    prev = None
+    for yaw in np.linspace(-spec.yaw_range, spec.yaw_range, 121):
+        cands = expert._yaw_candidates(spec, _xyzw(yaw))
+        assert cands, f"{name} at {yaw:.3f} rad: no side fits the fingers"
+        for c in cands:
+            assert cfg.yaw_window + edge <= c <= cfg.yaw_window + math.pi - edge, (name, yaw, c)
+        if prev is not None:  # a small turn of the box is a small turn of every candidate
+            assert np.abs(np.array(cands) - prev).max() < math.radians(1), (name, yaw)
+        prev = np.array(cands)
+
+
+def test_expert_old_yaw_window_was_discontinuous():
+    """The check above can fail: with the window at -pi/2 (before 2026-12-13) the butter's
+    long-side grasp jumps by ~180 degrees as the box turns through 0."""
+    from signvla.policy.scripted import ExpertConfig, ScriptedPolicy
+
+    expert = ScriptedPolicy(ExpertConfig(yaw_window=-math.pi / 2))
+    butter = get_object("butter")
+    a = expert._yaw_candidates(butter, _xyzw(-0.01))
+    b = expert._yaw_candidates(butter, _xyzw(0.01))
+    assert max(abs(x - y) for x, y in zip(a, b, strict=True)) > math.radians(170)
+
+
+def test_expert_config_rejects_a_bad_yaw_window():
+    from signvla.policy.scripted import ExpertConfig
+
+    with pytest.raises(ValueError, match="yaw_window.*0.5"):
+        ExpertConfig(yaw_window=0.5)

@@ -234,6 +234,7 @@ class DemoSet:
     grasp_rotation: np.ndarray | None = None  # (N, 3) gripper -> expert's grasp orientation
     #   (axis-angle, rad), if load_demos was asked for it; NaN where it is not known (frames
     #   after an expert retry chose another grasp)
+    dropped: int = 0  # episodes load_demos left out (expert_yaw_window)
 
     def aux_targets(self, idx: np.ndarray, rotation: bool = False) -> np.ndarray:
         """(B, 6): object and goal positions relative to the gripper, in decimetres; with
@@ -332,13 +333,55 @@ def expert_grasp_yaws(episodes: Sequence[tuple[str, int, int]], progress: Callab
     return out
 
 
+def grasp_yaws_at_close(states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """Grip-site yaw (radians, in [-pi, pi); 0 = the scripted expert's R_DOWN) at every
+    step where the recorded gripper command switches to close: the grasp yaw the demo took,
+    in the expert's convention (``R = Rz(yaw) R_DOWN``). Empty if the episode never closes."""
+    states = np.asarray(states, np.float64)
+    close = np.sign(np.asarray(actions)[:, 6]) > 0
+    steps = np.flatnonzero(close & ~np.concatenate([[False], close[:-1]]))
+    if len(steps) == 0:
+        return np.zeros(0)
+    Rotation = require("scipy.spatial.transform", extra="sim", purpose="grasp yaws").Rotation
+    r = Rotation.from_rotvec(states[steps, 3:6]).as_matrix()
+    close_dir = r[:, :2, 1]  # the fingers close along the grip site's y axis (world -y at yaw 0)
+    yaw = np.arctan2(close_dir[:, 1], close_dir[:, 0]) + np.pi / 2
+    return (yaw + np.pi) % (2 * np.pi) - np.pi
+
+
+def outside_yaw_window(ep, window: float, slack: float = np.radians(10)) -> bool:
+    """Does demo episode ``ep`` grasp a box at a yaw the scripted expert of ``window``
+    (:attr:`ExpertConfig.yaw_window`) would not choose? Demos recorded before the window moved
+    from -pi/2 to -pi/4 turn the hand the other way (yaw - pi) on box layouts whose side sat near
+    +-90 degrees; mixed with new demos, the learner sees both turns for one picture. Round objects
+    (all yaws equivalent) and episodes that do not name their task are never outside."""
+    from signvla.policy.scripted import _is_round
+    from signvla.sim.objects import get_object
+    from signvla.sim.suites import get_sim_task
+
+    x = ep.extra or {}
+    if "suite" not in x or "task_id" not in x:
+        return False
+    try:
+        spec = get_object(get_sim_task(str(x["suite"]), int(x["task_id"])).goal.object)
+    except (KeyError, InputError):
+        return False
+    if _is_round(spec):
+        return False
+    yaws = grasp_yaws_at_close(ep.states, ep.actions)
+    rel = (yaws - window + slack) % (2 * np.pi)  # 0 at window - slack
+    return bool(np.any(rel >= np.pi + 2 * slack))
+
+
 def load_demos(roots: Sequence[str | os.PathLike], image_size: int, use_wrist: bool,
                progress: Callable | None = None, max_episodes: int | None = None,
-               grasp_rotation: bool = False) -> DemoSet:
+               grasp_rotation: bool = False, expert_yaw_window: float | None = None) -> DemoSet:
     """The episodes of the LeRobot folders ``roots`` (the first ``max_episodes`` of each, or
     all), frames resized to ``image_size``. ``grasp_rotation`` also computes each frame's
     rotation to the expert's grasp orientation (:func:`expert_grasp_yaws`; needs episodes
-    that record their suite, task id and init state)."""
+    that record their suite, task id and init state). With ``expert_yaw_window`` the box
+    grasps that turn outside that window are left out (:func:`outside_yaw_window`;
+    ``DemoSet.dropped`` counts them)."""
     if max_episodes is not None and max_episodes < 1:
         raise InputError(f"max_episodes must be >= 1, got {max_episodes!r}")
     from signvla.sim.lerobot import LeRobotReader
@@ -358,11 +401,16 @@ def load_demos(roots: Sequence[str | os.PathLike], image_size: int, use_wrist: b
     counts = [min(len(r), max_episodes or len(r)) for r in readers]
     bar = progress(sum(counts)) if progress else None
     n = 0
-    episodes = 0
+    episodes = dropped = 0
     try:
         for r, count in zip(readers, counts, strict=True):
             for i in range(count):
                 ep = r.read(i)
+                if expert_yaw_window is not None and outside_yaw_window(ep, expert_yaw_window):
+                    dropped += 1
+                    if bar is not None:
+                        bar.update(1)
+                    continue
                 t = len(ep.actions)
                 if ep.instruction not in instructions:
                     instructions.append(ep.instruction)
@@ -388,6 +436,9 @@ def load_demos(roots: Sequence[str | os.PathLike], image_size: int, use_wrist: b
     finally:
         if bar is not None:
             bar.close()
+    if not actions:
+        raise InputError(f"no demo episodes left in {[str(r) for r in roots]}: all {dropped} grasp "
+                         "a box outside the expert's yaw window (record new demos)")
     env_state = (np.concatenate(envs).astype(np.float32) if all(e is not None for e in envs) else None)
     all_states = np.concatenate(states).astype(np.float32)
     all_actions = np.concatenate(actions).astype(np.float32)
@@ -404,7 +455,7 @@ def load_demos(roots: Sequence[str | os.PathLike], image_size: int, use_wrist: b
         rot[np.abs(expected - all_actions[:, 3:6]).max(axis=1) > 1e-3] = np.nan
     return DemoSet(np.concatenate(agent), np.concatenate(wrist) if use_wrist else None,
                    all_states, all_actions, np.concatenate(ends), np.concatenate(tids),
-                   instructions, episodes, env_state, rot)
+                   instructions, episodes, env_state, rot, dropped)
 
 
 class _Watch:
@@ -1006,12 +1057,16 @@ def add_train_policy_args(p: argparse.ArgumentParser) -> None:
                    help="override: loss weight of the gripper on chunks where the expert grasps/releases")
     p.add_argument("--max-episodes", type=int, default=None,
                    help="use only the first N episodes of each folder (quick runs)")
+    p.add_argument("--match-expert-yaw", action="store_true",
+                   help="leave out box grasps that turn outside the scripted expert's yaw window "
+                        "(demos recorded before 2026-12-13 turn the other way on some layouts)")
     p.add_argument("--init", default=None,
                    help="start from this checkpoint's weights (fine-tuning, e.g. after a DAgger round)")
 
 
 def cmd_train_policy(args: argparse.Namespace) -> dict[str, Any]:
     from signvla.console import info
+    from signvla.policy.scripted import ExpertConfig
     from signvla.sim.cli import _bar
 
     try:
@@ -1027,9 +1082,12 @@ def cmd_train_policy(args: argparse.Namespace) -> dict[str, Any]:
         raise InputError(str(exc)) from None
     t0 = time.perf_counter()
     data = load_demos(args.data, cfg.image_size, cfg.use_wrist, progress=_bar("reading demos", args.quiet),
-                      max_episodes=args.max_episodes, grasp_rotation=cfg.aux_rotation)
+                      max_episodes=args.max_episodes, grasp_rotation=cfg.aux_rotation,
+                      expert_yaw_window=ExpertConfig().yaw_window if args.match_expert_yaw else None)
     info(f"{data.episodes} demo episodes, {len(data)} frames, {len(data.instructions)} instructions "
          f"(synthetic expert demos); training preset {args.preset!r} for {cfg.epochs} epochs")
+    if args.match_expert_yaw:
+        info(f"left out {data.dropped} episodes that grasp a box outside the expert's yaw window")
     if data.grasp_rotation is not None:
         known = float(np.mean(~np.isnan(data.grasp_rotation[:, 0])))
         info(f"grasp-rotation targets known on {known:.1%} of the frames (the rest follow an "

@@ -50,11 +50,20 @@ class ExpertConfig:
     hand_half_width: float = 0.035  # ... and across it
     hand_height: float = 0.04  # hand housing bottom above the grip site
     phase_budget: int = 60  # steps after which a reach phase gives up and moves on
+    # Grasp yaws of boxes are wrapped into [yaw_window, yaw_window + pi) (the fingers are
+    # symmetric). Box sides sit near 0 and +-pi/2 (+- the layout's yaw range), so the window's
+    # edge at -pi/4 keeps every choice >= 15 degrees from it and the turn is a continuous
+    # function of what the camera sees; at -pi/2 (the data before 2026-12-13) a box rotated
+    # +2 degrees turned the hand one way and -2 degrees the other, which a learner copying
+    # the expert from 64-pixel images cannot tell apart.
+    yaw_window: float = -np.pi / 4
 
     def __post_init__(self) -> None:
         for name in ("pos_gain", "rot_gain", "approach_height", "clearance", "pos_tol"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"ExpertConfig.{name} must be positive, got {getattr(self, name)!r}")
+        if not -np.pi <= self.yaw_window <= 0:
+            raise ValueError(f"ExpertConfig.yaw_window must be in [-pi, 0] radians, got {self.yaw_window!r}")
         for name in ("close_steps", "open_steps", "phase_budget"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"ExpertConfig.{name} must be >= 1, got {getattr(self, name)!r}")
@@ -88,9 +97,10 @@ def _log_map(r: np.ndarray) -> np.ndarray:
     return v / (2.0 * np.sin(angle)) * angle
 
 
-def _wrap_half_pi(a: float) -> float:
-    """Fingers are symmetric: a grasp yaw and yaw + pi are the same grasp."""
-    return float((a + np.pi / 2) % np.pi - np.pi / 2)
+def _wrap_grasp_yaw(a: float, start: float) -> float:
+    """Fingers are symmetric: a grasp yaw and yaw + pi are the same grasp; pick the one in
+    [start, start + pi)."""
+    return float((a - start) % np.pi + start)
 
 
 _BY_KEY = {object_key(n): n for n in OBJECTS}
@@ -178,7 +188,8 @@ class ScriptedPolicy:
             if 2 * spec.half_size[axis] > self.config.max_grasp_width:
                 continue
             d = r[:, axis]
-            out.append(_wrap_half_pi(np.arctan2(d[1], d[0]) - np.arctan2(close[1], close[0])))
+            out.append(_wrap_grasp_yaw(np.arctan2(d[1], d[0]) - np.arctan2(close[1], close[0]),
+                                       self.config.yaw_window))
         return out
 
     def _hand_clearance(self, yaw: float, obs: Observation, task: SimTask, held: ObjectSpec,
