@@ -405,12 +405,13 @@ def load_demos(roots: Sequence[str | os.PathLike], image_size: int, use_wrist: b
     try:
         for r, count in zip(readers, counts, strict=True):
             for i in range(count):
-                ep = r.read(i)
-                if expert_yaw_window is not None and outside_yaw_window(ep, expert_yaw_window):
-                    dropped += 1
+                if expert_yaw_window is not None and outside_yaw_window(r.read(i, videos=False),
+                                                                        expert_yaw_window):
+                    dropped += 1  # decided from the parquet alone: its videos are not decoded
                     if bar is not None:
                         bar.update(1)
                     continue
+                ep = r.read(i)
                 t = len(ep.actions)
                 if ep.instruction not in instructions:
                     instructions.append(ep.instruction)
