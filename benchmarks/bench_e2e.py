@@ -32,9 +32,10 @@ def main() -> None:
     from signvla.data.synth import generate_stream
     from signvla.landmarks.base import FrameLandmarks
     from signvla.language.session import ControlSession
-    from signvla.policy.registry import make_policy
     from signvla.recognition.predict import load_recognizer
-    from signvla.sim.tabletop import SimConfig, make_env
+    from signvla.rollout.policies import make_policy
+    from signvla.sim.envs import make_env
+    from signvla.sim.tabletop import SimConfig
     from signvla.stream.live import SignPipeline
     from signvla.stream.stabilizer import get_preset
 

@@ -31,7 +31,7 @@ sys.path.insert(0, str(REPO / "src"))
 from signvla.policy import codec_gr00t, codec_jsonnumpy, codec_openpi  # noqa: E402
 from signvla.policy import mapping as m  # noqa: E402
 from signvla.policy.echo import EchoPolicy  # noqa: E402
-from signvla.policy.registry import make_policy  # noqa: E402
+from signvla.rollout.policies import make_policy  # noqa: E402
 
 
 def libero_obs(size: int) -> dict:
@@ -46,6 +46,9 @@ def libero_obs(size: int) -> dict:
 CASES = [  # (label, protocol, server flags, client query, render size)
     ("gr00t n1.5 256", "gr00t", ["--gr00t-api", "n1.5"], "api=n1.5", 256),
     ("gr00t n1.6 256", "gr00t", ["--gr00t-api", "n1.6"], "api=n1.6", 256),
+    # the msgpack-numpy wire form (Isaac-GR00T main, 2026) beside the np.save form above
+    ("gr00t n1.5 256 mnp", "gr00t", ["--gr00t-api", "n1.5"], "api=n1.5&wire=msgpack-numpy", 256),
+    ("gr00t n1.6 256 mnp", "gr00t", ["--gr00t-api", "n1.6"], "api=n1.6&wire=msgpack-numpy", 256),
     ("openpi 224", "openpi", [], "", 224),
     ("openpi 256->224", "openpi", [], "", 256),
     ("openvla 224", "openvla", [], "", 224),
@@ -60,7 +63,8 @@ def codec_cost(protocol: str, client, obs: dict, n: int) -> float:
     if protocol == "gr00t":
         req = {"endpoint": "get_action", "data": client.build_observation(obs, "pick up the milk")}
         rep = m.libero_to_gr00t_actions(chunk, batched=client.api == "n1.6")
-        enc, dec = codec_gr00t.packb, codec_gr00t.unpackb
+        form = client.wire_form or codec_gr00t.NPY
+        enc, dec = (lambda o: codec_gr00t.packb(o, form=form)), codec_gr00t.unpackb
     elif protocol == "openpi":
         req = client.build_observation(obs, "pick up the milk")
         rep = {"actions": chunk[:10]}
@@ -125,10 +129,10 @@ def main() -> None:
                          "p90_ms": round(lat[int(0.9 * (len(lat) - 1))], 3),
                          "min_ms": round(lat[0], 3), "codec_ms": round(codec_ms, 3),
                          "calls_per_s": round(1e3 / statistics.median(lat), 1)})
-    print(f"{'case':<18} {'chunk':>7} {'median ms':>10} {'p90 ms':>8} {'min ms':>8} "
+    print(f"{'case':<20} {'chunk':>7} {'median ms':>10} {'p90 ms':>8} {'min ms':>8} "
           f"{'codec ms':>9} {'calls/s':>8}")
     for r in rows:
-        print(f"{r['case']:<18} {'x'.join(map(str, r['chunk'])):>7} {r['median_ms']:>10.3f} "
+        print(f"{r['case']:<20} {'x'.join(map(str, r['chunk'])):>7} {r['median_ms']:>10.3f} "
               f"{r['p90_ms']:>8.3f} {r['min_ms']:>8.3f} {r['codec_ms']:>9.3f} {r['calls_per_s']:>8.1f}")
     print(json.dumps({"bench": "protocols", "quick": args.quick, "policy": "echo",
                       "machine": f"{platform.machine()} {os.cpu_count()} cpu",

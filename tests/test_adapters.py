@@ -187,6 +187,8 @@ def gislr_clip(path: Path, frames: list[int], left_missing: set[int], seed: int)
         for kind, n in PARTS:
             for i in range(n):
                 xyz = rng.random(3)
+                if kind.endswith("hand") and i == 0:
+                    xyz[2] = 0.0  # MediaPipe hand z is relative to the wrist
                 if kind == "left_hand" and fr in left_missing:
                     xyz = np.full(3, np.nan)
                 if kind.endswith("hand") and np.isfinite(xyz).all():
@@ -298,3 +300,160 @@ def test_dataset_cli(tmp_path):
     assert main(["dataset", "asl-citizen", str(root), "--out", str(tmp_path / "x"),
                  "--vocab", "QUUX,"]) == 1  # nothing left: a clear error, not an empty dataset
     assert not any(s.landmarks for s in SignDataset.open(tmp_path / "ds"))  # until extracted
+
+
+# ---- issue 18: layouts real users have -----------------------------------------------------
+
+def test_flat_folder_reads_the_gloss_from_file_names(tmp_path):
+    root = tmp_path / "flat"
+    for gloss in ("apple", "book"):
+        for signer in ("p01", "p02", "p03"):
+            tiny_video(root / f"{signer}_{gloss}_1.mp4")
+    rep = convert("folder", root, tmp_path / "ds", AdapterConfig(vocabulary="all"))
+    ds = SignDataset.open(tmp_path / "ds")
+    assert ds.glosses() == ["APPLE", "BOOK"] and rep["samples"] == 6 and rep["signer_disjoint"]
+    ds.check_signer_disjoint()
+
+
+def test_wlasl_flat_instance_list_and_flat_video_folder(tmp_path):
+    root = tmp_path / "w"
+    entries = []
+    for k, (gloss, signer) in enumerate([(g, s) for g in ("book", "cup") for s in (1, 2, 3, 4)]):
+        vid = f"{k:05d}"
+        tiny_video(root / f"{vid}.mp4", n=5)  # no videos/ sub-folder
+        entries.append({"gloss": gloss, "video_id": vid, "signer_id": signer, "split": "train",
+                        "frame_start": 1, "frame_end": -1})
+    (root / "WLASL_v0.3.json").write_text(json.dumps(entries))
+    rep = convert("wlasl", root, tmp_path / "ds")
+    assert rep["samples"] == 8 and rep["missing_videos"] == 0 and rep["signer_disjoint"]
+    ds = SignDataset.open(tmp_path / "ds")
+    assert ds.glosses() == ["BOOK", "CUP"]
+    for sp in ("train", "val", "test"):  # stratified: both glosses in every split
+        assert {s.gloss for s in ds.split(sp)} == {"BOOK", "CUP"}
+
+
+def test_gislr_with_another_csv_name(tmp_path):
+    gislr(tmp_path / "g")
+    (tmp_path / "g" / "train.csv").rename(tmp_path / "g" / "train_new_csv.csv")
+    with pytest.raises(InputError, match=r"train.csv not found \(csv files there: "
+                                         r"\['train_new_csv.csv'\]; pass --csv NAME\)"):
+        convert("gislr", tmp_path / "g", tmp_path / "ds")
+    rep = convert("gislr", tmp_path / "g", tmp_path / "ds",
+                  AdapterConfig(vocabulary="all", csv="train_new_csv.csv"))
+    assert rep["samples"] == 12 and rep["signer_disjoint"]
+
+
+def _write_npy_corpus(root: Path, size: int, augmented: bool = False) -> None:
+    rng = np.random.default_rng(0)
+    base = np.zeros((21, 3))
+    base[:, 0] = np.linspace(0.4, 0.5, 21)
+    base[:, 1] = np.linspace(0.6, 0.4, 21)
+    for gloss in ("hello", "thanks"):
+        for s in range(4):
+            for t in range(10):
+                v = np.zeros(size)
+                hand = base + rng.normal(0, 0.003, (21, 3))
+                hand[0, 2] = 0.0
+                v[-63:] = hand.reshape(-1)  # the right hand (last block); left absent
+                if augmented and s == 3:  # the tutorials' jittered copies: not MediaPipe
+                    v = v + rng.normal(0, 0.03, size)
+                f = root / gloss / str(s) / f"{t}.npy"
+                f.parent.mkdir(parents=True, exist_ok=True)
+                np.save(f, v)
+            np.save(root / gloss / str(s) / "10.npy", np.zeros(size))  # padding
+
+
+@pytest.mark.parametrize("size", [1662, 170, 126])
+def test_npy_per_frame_layout(tmp_path, size):
+    _write_npy_corpus(tmp_path / "MP_Data", size, augmented=True)
+    rep = convert("npy", tmp_path / "MP_Data", tmp_path / "ds", AdapterConfig(vocabulary="all"))
+    assert rep["samples"] == 6 and rep["skipped_implausible"] == 2
+    assert rep["signer_disjoint"] is False  # the layout has no signer ids
+    ds = SignDataset.open(tmp_path / "ds")
+    seq = ds.load(ds.samples[0])
+    assert len(seq) == 10 and seq.present[:, 1].all() and not seq.present[:, 0].any()
+    if size != 126:
+        assert seq.pose is not None and seq.pose[:, 0, 3].max() == 0  # body points were zeros
+    keep = convert("npy", tmp_path / "MP_Data", tmp_path / "ds2",
+                   AdapterConfig(vocabulary="all", keep_implausible=True))
+    assert keep["samples"] == 8
+
+
+def test_npy_flat_one_hand_frames_and_mirroring(tmp_path):
+    root = tmp_path / "raw"
+    for gloss in ("A", "B"):
+        for i in range(40):
+            hand = np.zeros((21, 3))
+            hand[:, 0] = np.linspace(0.2, 0.3, 21) + 0.001 * i
+            hand[:, 1] = np.linspace(0.5, 0.4, 21)
+            (root / gloss).mkdir(parents=True, exist_ok=True)
+            np.save(root / gloss / f"frame_{i}.npy", hand.reshape(-1))
+    rep = convert("npy", root, tmp_path / "ds",
+                  AdapterConfig(vocabulary="alphabet", clip_frames=16))
+    assert rep["samples"] == 4  # 40 frames -> 2 whole clips of 16 per letter
+    ds = SignDataset.open(tmp_path / "ds")
+    seq = ds.load(ds.samples[0])
+    assert len(seq) == 16 and seq.present[:, 1].all()
+    np.testing.assert_allclose(seq.landmarks[0, 1, 0, 0], 0.2, atol=1e-6)
+    convert("npy", root, tmp_path / "m", AdapterConfig(vocabulary="alphabet", mirrored=True))
+    ds = SignDataset.open(tmp_path / "m")
+    seq = ds.load(ds.samples[0])
+    # a selfie view of the right hand: still the right hand, x flipped back
+    assert seq.present[:, 1].all() and not seq.present[:, 0].any()
+    np.testing.assert_allclose(seq.landmarks[0, 1, 0, 0], 0.8, atol=1e-6)
+
+
+def test_npy_bad_layout_is_named(tmp_path):
+    f = tmp_path / "r" / "hello" / "0" / "0.npy"
+    f.parent.mkdir(parents=True)
+    np.save(f, np.ones(99))
+    with pytest.raises(InputError, match="no clips left"):
+        convert("npy", tmp_path / "r", tmp_path / "ds", AdapterConfig(vocabulary="all"))
+    from signvla.data.adapters.npy import read_npy_clip
+
+    with pytest.raises(InputError, match=r"frame vectors of 99 values; expected one of 1662"):
+        read_npy_clip([f])
+
+
+def test_stratified_signer_splits_put_every_gloss_in_every_split():
+    from signvla.data.dataset import Sample, assign_signer_splits, stratified_signer_splits
+
+    # 12 signers; each signed only some glosses (as in real folders)
+    samples = []
+    glosses = ["A", "B", "C", "D", "E", "F"]
+    for k in range(12):
+        for g in glosses[k % 3::3] + glosses[(k + 1) % 6:(k + 1) % 6 + 1]:
+            samples += [Sample(participant=f"s{k}", video="", gloss=g)] * 2
+    table = stratified_signer_splits(samples, seed=0)
+    for sp in ("train", "val", "test"):
+        have = {s.gloss for s in samples if table[s.participant] == sp}
+        assert have == set(glosses), (sp, have)
+    # plain signer shuffling leaves holes on the same data for some seed
+    holes = 0
+    for seed in range(10):
+        t = assign_signer_splits({s.participant for s in samples}, seed=seed)
+        holes += sum(len(set(glosses) - {s.gloss for s in samples if t[s.participant] == sp})
+                     for sp in ("train", "val", "test"))
+    assert holes > 0
+
+
+def test_folder_of_pose_files_evaluates_without_extraction(tmp_path, capsys):
+    """``.pose`` recordings in GLOSS folders: a dataset whose Landmarks file column points at
+    them, evaluated directly (issue 18: evaluate takes .pose)."""
+    from signvla.cli import main
+    from signvla.data.synth.generate import generate_landmark_sample
+    from signvla.landmarks.pose_format import write_pose
+
+    root = tmp_path / "poses"
+    for gloss in ("YES", "NO"):
+        for k, signer in enumerate(("p01", "p02", "p03")):
+            (root / gloss).mkdir(parents=True, exist_ok=True)
+            write_pose(generate_landmark_sample(gloss, 100 + k), root / gloss / f"{signer}_{k}.pose")
+    rep = convert("folder", root, tmp_path / "ds", AdapterConfig(vocabulary="YES,NO"))
+    ds = SignDataset.open(tmp_path / "ds")
+    assert rep["samples"] == 6 and all(s.landmarks.endswith(".pose") and not s.video
+                                       for s in ds.samples)
+    assert main(["evaluate", "--data", str(tmp_path / "ds"), "--checkpoint", "commands",
+                 "--split", "all", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["samples"] == 6 and out["top1"] >= 50 and out["ood"]["flagged_clips"] == 0

@@ -87,3 +87,57 @@ def test_errors_print_without_traceback_and_json_says_why(tmp_path):
     assert r.returncode == 1
     assert "Traceback" not in r.stderr and "WLASL_v0.3.json not found" in r.stderr
     assert json.loads(r.stdout) == {"ok": False, "error": json.loads(r.stdout)["error"]}
+
+
+def test_every_public_error_class_is_a_signvla_error():
+    """Errors the user can act on share one base, so the CLI prints each as one clean line."""
+    import ast
+    import importlib
+    from pathlib import Path
+
+    from signvla.errors import SignVLAError
+
+    root = Path(importlib.import_module("signvla").__file__).parent
+    found = {}
+    for f in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text())):
+            if (isinstance(node, ast.ClassDef) and not node.name.startswith("_")
+                    and node.name.endswith(("Error", "Exception"))):
+                mod = ".".join(f.relative_to(root.parent).with_suffix("").parts)
+                found[f"{mod}.{node.name}"] = getattr(importlib.import_module(mod), node.name)
+    for must in ("signvla.policy.base.PolicyError", "signvla.policy.remote.RemoteServerError",
+                 "signvla.policy.codec_errors.CodecError", "signvla.language.llm.LLMError"):
+        assert must in found
+    outside = [name for name, cls in found.items() if not issubclass(cls, SignVLAError)]
+    assert outside == []
+    from signvla.policy.base import PolicyError
+
+    assert issubclass(PolicyError, RuntimeError)  # what callers caught before
+    defined = [n for n in found if n.endswith(".RemoteServerError")]
+    assert defined == ["signvla.policy.remote.RemoteServerError"]  # one class, every protocol
+
+
+def test_a_policy_error_with_a_server_traceback_prints_one_error_line(monkeypatch, capsys):
+    """A RemoteServerError carries the server's traceback after its first line: the CLI's error
+    line is that first line, the traceback goes below it (indented) and into the JSON."""
+    import types
+
+    from signvla.policy.remote import RemoteServerError
+
+    def cmd_boom(args):
+        raise RemoteServerError("openpi://127.0.0.1:9: server error: KeyError: 'state'\n"
+                                "--- server traceback ---\nTraceback (most recent call last):\n"
+                                "KeyError: 'state'")
+
+    mod = types.ModuleType("signvla_test_boom")
+    mod.add_boom_args, mod.cmd_boom = (lambda p: None), cmd_boom
+    monkeypatch.setitem(sys.modules, "signvla_test_boom", mod)
+    monkeypatch.setitem(COMMANDS, "boom", ("signvla_test_boom", "raises a policy error"))
+    assert main(["boom", "--json"]) == 1
+    cap = capsys.readouterr()
+    lines = cap.err.splitlines()
+    assert lines[0] == "signvla boom: error: openpi://127.0.0.1:9: server error: KeyError: 'state'"
+    assert all(line.startswith("    ") for line in lines[1:]) and len(lines) == 4
+    res = json.loads(cap.out)
+    assert res["ok"] is False and res["error"].endswith("KeyError: 'state'")
+    assert "--- server traceback ---" in res["error"]

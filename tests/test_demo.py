@@ -1,11 +1,12 @@
 """The README's main command, `signvla demo`, end to end on the embedded defaults: the rendered
 SYNTHETIC signer (held-out signer 100) signs PICK BUTTER PUT IN BASKET YES, the real MediaPipe
 and the live recognizer read the video, the instruction is confirmed and the scripted expert
-carries it out in the object suite; the run writes the side-by-side video and the reports."""
+carries it out in real LIBERO-Object (the tabletop object suite where LIBERO is not installed); the run writes the side-by-side video and the reports."""
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -31,6 +32,10 @@ def test_demo_signs_a_command_and_the_robot_does_it(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads(r.stdout)
     assert rep["synthetic_signer"] is True
+    # the main job runs in real LIBERO-Object where the set-up installed it
+    from signvla.sim.libero import libero_available
+
+    assert rep["suite"] == ("libero_object" if libero_available() else "object"), rep["suite"]
     assert rep["recognized_glosses"] == ["PICK", "BUTTER", "PUT", "IN", "BASKET", "YES"], rep["commits"]
     assert rep["instruction"] == "pick up the butter and place it in the basket"
     assert rep["instruction_correct"] and rep["success"], rep
@@ -41,3 +46,15 @@ def test_demo_signs_a_command_and_the_robot_does_it(tmp_path):
         assert (out / name).stat().st_size > 0, name
     assert json.loads((out / "report.json").read_text())["success"] is True
     assert "pick up the butter" in (out / "report.md").read_text()
+    # The story at a readable pace: the start, the pending command, the first action and the
+    # result held on screen for HOLD_RESULT_S after the success (not one 1/20 s frame).
+    for name in ("start", "pending", "first_action", "success", "result_held"):
+        assert (out / f"frame_{name}.png").stat().st_size > 0, name
+    assert rep["video_frames"] >= rep["success_step"] + int(rep["video_hold_s"] * 20) - 1
+    assert "steps count from the robot's first control step" in (out / "report.md").read_text()
+    # Outputs are ordinary files (0666 less the umask: 0644 for the usual 022), not mkstemp's
+    # 0600.
+    mask = os.umask(0)
+    os.umask(mask)
+    for f in out.iterdir():
+        assert f.stat().st_mode & 0o777 == 0o666 & ~mask, (f.name, oct(f.stat().st_mode))

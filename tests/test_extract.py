@@ -72,6 +72,7 @@ def test_extract_reports_bad_clips_and_finishes_the_rest(clips, tmp_path, capsys
     summary = json.loads((tmp_path / SUMMARY_NAME).read_text())
     assert summary["failed"] == 3 and summary["extracted"] == 4
     assert not list(tmp_path.glob(".*.tmp"))  # nothing half-written left behind
+    assert not list(tmp_path.glob(".*"))  # temporaries keep the target's suffix (signvla.files)
 
 
 def test_rerun_skips_finished_clips_and_force_redoes(clips, tmp_path, capsys):
@@ -219,3 +220,27 @@ def test_holistic_extract_then_pose_export(tmp_path, capsys):
     w, h = seq.image_size
     np.testing.assert_allclose(np.asarray(body.body.data[:, 0, 11, :2]),
                                seq.pose[:, 11, :2] * [w, h], rtol=1e-5)
+
+
+def test_partly_decodable_video_is_flagged_and_decoder_noise_stays_off(tmp_path):
+    """A damaged MP4 (part of its data zeroed): the decodable frames are extracted, the summary
+    names the file with both frame counts, and FFmpeg's decoder errors do not reach stderr."""
+    frames = (np.random.default_rng(0).random((60, 120, 160, 3)) * 255).astype(np.uint8)
+    write_video(tmp_path / "whole.mp4", frames, fps=30)
+    b = bytearray((tmp_path / "whole.mp4").read_bytes())
+    n = len(b)
+    b[n // 2:n * 3 // 4] = bytes(n * 3 // 4 - n // 2)
+    (tmp_path / "damaged.mp4").write_bytes(bytes(b))
+    env = {k: v for k, v in os.environ.items() if k != "OPENCV_FFMPEG_LOGLEVEL"}
+    r = subprocess.run([sys.executable, "-m", "signvla.cli", "extract", str(tmp_path / "damaged.mp4"),
+                        "--out", str(tmp_path / "out"), "--json"], capture_output=True, text=True,
+                       env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    (p,) = res["partial"]
+    assert p["input"].endswith("damaged.mp4") and p["expected_frames"] == 60
+    assert 0 < p["frames"] < 50
+    assert f"only {p['frames']} of its 60 frames could be decoded" in r.stderr
+    assert "[mpeg4 @" not in r.stderr and "header damaged" not in r.stderr
+    seq = LandmarkSequence.load(tmp_path / "out" / "damaged.npz")
+    assert len(seq) == p["frames"] and seq.meta["partial_decode"]["expected_frames"] == 60

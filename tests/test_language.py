@@ -8,6 +8,7 @@ import json
 import pytest
 
 from signvla.cli import main
+from signvla.errors import InputError
 from signvla.language.command import Command, Incomplete, Rejection, Translation
 from signvla.language.grammar import GrammarTranslator, Translator, lex, translate, validate
 from signvla.language.scenes import SCENES, get_scene
@@ -76,7 +77,7 @@ def test_templated_scene_strings_equal_the_templates(name):
 
 
 def test_scene_registry_lists_choices():
-    with pytest.raises(KeyError, match="object, goal, libero_goal, signs"):
+    with pytest.raises(KeyError, match="object, goal, libero_object, libero_goal, libero_spatial, libero_10, signs"):
         get_scene("kitchen")
 
 
@@ -477,3 +478,60 @@ def test_cli_list_scenes(capsys):
     assert ketchup["glosses"] == list("KETCHUP")
     cc = [o for o in obj["objects"] if o["name"] == "cream cheese"][0]
     assert cc["glosses"] == ["CREAM", "CHEESE"]
+
+
+# -- the real LIBERO suites' scenes ----------------------------------------------------------
+@pytest.mark.parametrize("scene_name", ["object", "goal", "libero_object", "libero_goal",
+                                        "libero_spatial", "libero_10"])
+def test_every_signable_task_round_trips_through_its_canonical_signs(scene_name):
+    """Exhaustive over each scene: the canonical sign sequence of every signable task
+    translates back to exactly that task's instruction string."""
+    from signvla.language.grammar import task_glosses, translate
+    from signvla.language.scenes import get_scene
+
+    scene = get_scene(scene_name)
+    assert scene.signable_tasks
+    for t in scene.signable_tasks:
+        r = translate(task_glosses(scene_name, t.task_id), scene)
+        assert getattr(r, "instruction", None) == t.instruction and r.task_id == t.task_id, r
+    for t in scene.tasks:
+        if t.command is None:
+            with pytest.raises(InputError, match="cannot be signed"):
+                task_glosses(scene_name, t.task_id)
+
+
+@pytest.mark.parametrize("suite", ["libero_object", "libero_goal", "libero_spatial", "libero_10"])
+def test_libero_scenes_are_libero_own_task_lists(suite):
+    """The scenes' task ids and strings are the installed LIBERO's ``task.language``."""
+    from signvla.language.scenes import get_scene
+
+    libero = pytest.importorskip("signvla.sim.libero", reason="needs the sim stage")
+    if not libero.libero_available():
+        pytest.skip("real LIBERO is not installed (extra 'libero')")
+    specs = libero.libero_task_specs(suite)
+    scene = get_scene(suite)
+    assert [(t.task_id, t.instruction) for t in scene.tasks] == \
+        [(s.task_id, s.instruction) for s in specs]
+
+
+def test_libero_spatial_names_the_bowl_by_where_it_stands():
+    from signvla.language.grammar import translate
+
+    r = translate(["PICK", "BOWL", "ON", "S", "T", "O", "V", "E", "PUT", "ON", "PLATE"], "libero_spatial")
+    assert r.instruction == "pick up the black bowl on the stove and place it on the plate"
+    assert r.task_id == 7
+    # the bowl alone is ambiguous; the locative is never read as the destination
+    r = translate(["PICK", "BOWL", "PUT", "ON", "PLATE"], "libero_spatial")
+    assert isinstance(r, Rejection) and r.code == "ambiguous"
+    r = translate(["PICK", "BOWL", "ON", "S", "T", "O", "V", "E"], "libero_spatial")
+    assert isinstance(r, Rejection | Incomplete) and not hasattr(r, "instruction")
+    # a live session waits for the rest
+    assert isinstance(translate(["PICK", "BOWL", "ON"], "libero_spatial", final=False), Incomplete)
+    assert isinstance(translate(["PICK", "BOWL", "ON", "R", "A", "M"], "libero_spatial", final=False),
+                      Incomplete)
+    # an unsignable task says why
+    from signvla.language.scenes import get_scene
+
+    assert "next to" in get_scene("libero_spatial").task(1).unsignable
+    # the tabletop grammar is unchanged: the plain pick rule still reads a destination
+    assert translate(["PICK", "BUTTER", "PUT", "IN", "BASKET"], "object").task_id == 6

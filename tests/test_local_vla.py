@@ -21,6 +21,8 @@ pytest.importorskip("av", reason="LeRobot demo videos need PyAV (extra 'sim')")
 from signvla.errors import InputError  # noqa: E402
 from signvla.policy import local_vla as lv  # noqa: E402
 from signvla.policy.base import Policy, PolicyError, check_chunk  # noqa: E402
+from signvla.policy.local_vla import configuration as lvc  # noqa: E402
+from signvla.policy.local_vla import modeling  # noqa: E402
 
 SIZE = 32
 COLOURS = {"red": (230, 30, 30), "blue": (30, 60, 230)}
@@ -60,7 +62,7 @@ def _expert(centres: dict[str, np.ndarray], colour: str) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory) -> Path:
-    from signvla.sim.lerobot import IMAGE_FEATURES, LeRobotWriter
+    from signvla.policy.lerobot import IMAGE_FEATURES, LeRobotWriter
 
     root = tmp_path_factory.mktemp("demos") / "toy"
     w = LeRobotWriter(root, fps=20, image_size=SIZE)
@@ -76,12 +78,33 @@ def demos(tmp_path_factory) -> Path:
             # "object" = the named square, "goal" = the other one; /AUX_SCALE so that the
             # auxiliary targets (decimetres from the gripper at 0) are the centres themselves
             other = "blue" if colour == "red" else "red"
-            env.append(np.r_[centres[colour], 0.0, centres[other], 0.0] / lv.AUX_SCALE)
+            env.append(np.r_[centres[colour], 0.0, centres[other], 0.0] / lvc.AUX_SCALE)
         f = np.stack(frames)
         w.add_episode(INSTR[colour], {k: f for k in IMAGE_FEATURES}, np.stack(states),
                       np.stack(actions), extra={"synthetic": True, "toy": True},
                       env_state=np.stack(env))
     return root
+
+
+def labels():
+    """The simulator-side label hooks (they need the sim extra: scipy, MuJoCo)."""
+    from signvla.sim import expert_labels
+
+    return expert_labels
+
+
+def collect_demos(out, suite, init_states, tasks=None, image_size=SIZE, learner=None, beta=0.0,
+                  replan_steps=None, noise=0.0) -> dict:
+    """``signvla sim collect`` over consecutive init states, as the local VLA's recipes use it."""
+    from signvla.rollout.collect import CollectConfig, collect, learner_name
+
+    ks = list(init_states)
+    assert ks == list(range(ks[0], ks[0] + len(ks)))
+    cfg = CollectConfig(suites=(suite,), out=str(out), first=ks[0], episodes=len(ks),
+                        tasks=tuple(tasks) if tasks is not None else None, image_size=image_size,
+                        learner=learner_name(learner) if learner else None, beta=beta,
+                        replan_steps=replan_steps, noise=noise)
+    return collect(cfg).to_dict()
 
 
 @pytest.fixture(scope="module")
@@ -206,7 +229,7 @@ def test_auxiliary_loss_learns_where_the_named_object_is(data, tmp_path):
             x = torch.from_numpy(np.ascontiguousarray(img[::-1, ::-1])[None])
             with torch.inference_mode():
                 chunk, aux = model(x, torch.zeros(1, 8), tok, return_aux=True)
-            assert chunk.shape == (1, cfg.horizon, 7) and aux.shape == (1, lv.AUX_DIM)
+            assert chunk.shape == (1, cfg.horizon, 7) and aux.shape == (1, lvc.AUX_DIM)
             other = "blue" if colour == "red" else "red"
             est = aux[0, :2].numpy()
             right += np.linalg.norm(est - centres[colour]) < np.linalg.norm(est - centres[other])
@@ -222,14 +245,14 @@ def test_rotation_to_grasp_table():
     wrap(d - c) about the vertical, for every pair on a grid (and zero when they agree)."""
     from scipy.spatial.transform import Rotation
 
-    from signvla.policy.scripted import R_DOWN
+    from signvla.sim.expert import R_DOWN
 
     grid = np.linspace(-3.0, 3.0, 13)
     cur, des = (a.ravel() for a in np.meshgrid(grid, grid))
     r_cur = Rotation.from_euler("z", cur[:, None]) * Rotation.from_matrix(R_DOWN)
     states = np.zeros((len(cur), 8), np.float32)
     states[:, 3:6] = r_cur.as_rotvec()
-    got = lv.rotation_to_grasp(states, des)
+    got = labels().rotation_to_grasp(states, des)
     want = (des - cur + np.pi) % (2 * np.pi) - np.pi
     np.testing.assert_allclose(got[:, :2], 0.0, atol=1e-5)
     np.testing.assert_allclose(got[:, 2], want, atol=1e-5)
@@ -240,7 +263,7 @@ def _turned(yaws_deg, close_at) -> tuple[np.ndarray, np.ndarray]:
     at the steps ``close_at`` (open elsewhere)."""
     from scipy.spatial.transform import Rotation
 
-    from signvla.policy.scripted import R_DOWN
+    from signvla.sim.expert import R_DOWN
 
     yaws = np.radians(np.asarray(yaws_deg, float))
     states = np.zeros((len(yaws), 8), np.float32)
@@ -258,18 +281,18 @@ def test_grasp_yaws_at_close_table():
     grid = np.arange(-175, 180, 5)
     for yaw in grid:
         states, actions = _turned([0, yaw, yaw, yaw, 0, yaw - 30, yaw - 30], [(1, 3), (5, 7)])
-        got = np.degrees(lv.grasp_yaws_at_close(states, actions))
+        got = np.degrees(labels().grasp_yaws_at_close(states, actions))
         want = (np.array([yaw, yaw - 30]) + 180) % 360 - 180
         np.testing.assert_allclose((got - want + 180) % 360 - 180, 0.0, atol=1e-3)
     states, actions = _turned([10, 20], [])
-    assert lv.grasp_yaws_at_close(states, actions).shape == (0,)
+    assert labels().grasp_yaws_at_close(states, actions).shape == (0,)
 
 
 def test_demos_outside_the_expert_yaw_window_are_left_out(tmp_path):
     """A butter grasp at -80 degrees is the old expert's (window -pi/2) turn: outside the new
     window -pi/4 (whose expert turns +100 for it), inside the old one; round objects and demos
     that do not name their task are never left out; load_demos drops exactly those."""
-    from signvla.sim.lerobot import IMAGE_FEATURES, DemoEpisode, LeRobotWriter
+    from signvla.policy.lerobot import IMAGE_FEATURES, DemoEpisode, LeRobotWriter
 
     def ep(task_id, yaw, extra=True):
         states, actions = _turned([0, yaw, yaw], [(2, 3)])
@@ -278,14 +301,14 @@ def test_demos_outside_the_expert_yaw_window_are_left_out(tmp_path):
 
     new, old = -np.pi / 4, -np.pi / 2
     butter, soup = 6, 0  # a box and a can in the object suite
-    assert lv.outside_yaw_window(ep(butter, -80), new)
-    assert not lv.outside_yaw_window(ep(butter, -80), old)
-    assert not lv.outside_yaw_window(ep(butter, 100), new)
-    assert lv.outside_yaw_window(ep(butter, 100), old)
+    assert labels().outside_yaw_window(ep(butter, -80), new)
+    assert not labels().outside_yaw_window(ep(butter, -80), old)
+    assert not labels().outside_yaw_window(ep(butter, 100), new)
+    assert labels().outside_yaw_window(ep(butter, 100), old)
     for yaw in (-40, 0, 60, 125):  # inside [-45, 135) give or take the 10 degree slack
-        assert not lv.outside_yaw_window(ep(butter, yaw), new)
-    assert not lv.outside_yaw_window(ep(soup, -80), new)
-    assert not lv.outside_yaw_window(ep(butter, -80, extra=False), new)
+        assert not labels().outside_yaw_window(ep(butter, yaw), new)
+    assert not labels().outside_yaw_window(ep(soup, -80), new)
+    assert not labels().outside_yaw_window(ep(butter, -80, extra=False), new)
 
     w = LeRobotWriter(tmp_path / "d", fps=20, image_size=SIZE)
     frames = {k: np.zeros((3, SIZE, SIZE, 3), np.uint8) for k in IMAGE_FEATURES}
@@ -293,16 +316,16 @@ def test_demos_outside_the_expert_yaw_window_are_left_out(tmp_path):
         e = ep(butter, yaw)
         w.add_episode("pick up the butter and place it in the basket", frames, e.states, e.actions,
                       extra=e.extra)
-    kept = lv.load_demos([tmp_path / "d"], SIZE, use_wrist=False, expert_yaw_window=new)
+    kept = lv.load_demos([tmp_path / "d"], SIZE, use_wrist=False, skip=labels().skip_outside_yaw_window(new))
     assert (kept.episodes, kept.dropped, len(kept)) == (2, 2, 6)
-    np.testing.assert_allclose(np.degrees(lv.grasp_yaws_at_close(kept.states, kept.actions)), [10, 100],
+    np.testing.assert_allclose(np.degrees(labels().grasp_yaws_at_close(kept.states, kept.actions)), [10, 100],
                                atol=1e-3)
     assert lv.load_demos([tmp_path / "d"], SIZE, use_wrist=False).dropped == 0
     w = LeRobotWriter(tmp_path / "old", fps=20, image_size=SIZE)
     e = ep(butter, -80)
     w.add_episode("pick up the butter and place it in the basket", frames, e.states, e.actions, extra=e.extra)
     with pytest.raises(InputError, match="no demo episodes left"):
-        lv.load_demos([tmp_path / "old"], SIZE, use_wrist=False, expert_yaw_window=new)
+        lv.load_demos([tmp_path / "old"], SIZE, use_wrist=False, skip=labels().skip_outside_yaw_window(new))
 
 
 def test_auxiliary_rotation_head(data, demos, tmp_path):
@@ -313,7 +336,7 @@ def test_auxiliary_rotation_head(data, demos, tmp_path):
     rot[::5] = np.nan  # unknown frames (after an expert retry) stay out of the loss
     rdata = replace(data, grasp_rotation=rot)
     cfg = replace(CFG, aux_weight=1.0, aux_rotation=True, epochs=2)
-    assert rdata.aux_targets(np.arange(4), rotation=True).shape == (4, lv.AUX_DIM + lv.AUX_ROT_DIM)
+    assert rdata.aux_targets(np.arange(4), rotation=True).shape == (4, lvc.AUX_DIM + lvc.AUX_ROT_DIM)
     res = lv.train(rdata, tmp_path / "rot", cfg)
     assert all(np.isfinite(h["aux_loss"]) for h in res["history"])
     model, meta = lv.load_model(tmp_path / "rot")
@@ -321,7 +344,7 @@ def test_auxiliary_rotation_head(data, demos, tmp_path):
     with torch.inference_mode():
         _, aux = model(torch.zeros(1, SIZE, SIZE, 3, dtype=torch.uint8), torch.zeros(1, 8), tok,
                        return_aux=True)
-    assert aux.shape == (1, lv.AUX_DIM + lv.AUX_ROT_DIM)
+    assert aux.shape == (1, lvc.AUX_DIM + lvc.AUX_ROT_DIM)
     with pytest.raises(InputError, match="grasp rotation"):
         lv.train(data, tmp_path / "norot", cfg)  # loaded without the rotation targets
     with pytest.raises(InputError, match="architecture differs.*aux_rotation"):
@@ -330,7 +353,7 @@ def test_auxiliary_rotation_head(data, demos, tmp_path):
         replace(CFG, aux_rotation=True)
     # the toy demos do not record a suite, task and init state: no expert to ask
     with pytest.raises(InputError, match="suite, task_id and init_state"):
-        lv.load_demos([demos], SIZE, use_wrist=False, grasp_rotation=True)
+        lv.load_demos([demos], SIZE, use_wrist=False, grasp_rotation=labels().grasp_rotation_targets)
 
 
 def test_instruction_changes_the_actions(trained):
@@ -349,12 +372,12 @@ def test_instruction_changes_the_actions(trained):
 
 def test_checkpoint_round_trip_without_pickle(trained, tmp_path):
     model, meta = lv.load_model(trained)
-    assert meta["format"] == lv.CHECKPOINT_FORMAT and meta["train"]["synthetic_demos"] is True
-    json.loads((trained / lv.CONFIG_FILE).read_text())  # plain JSON config
-    sd = torch.load(trained / lv.WEIGHTS_FILE, weights_only=True)  # tensors only
+    assert meta["format"] == lvc.CHECKPOINT_FORMAT and meta["train"]["synthetic_demos"] is True
+    json.loads((trained / lvc.CONFIG_FILE).read_text())  # plain JSON config
+    sd = torch.load(trained / lvc.WEIGHTS_FILE, weights_only=True)  # tensors only
     assert all(isinstance(v, torch.Tensor) for v in sd.values())
     copy = tmp_path / "copy"
-    lv._save_checkpoint(copy, model, None, meta)
+    modeling.save_checkpoint(copy, model, None, meta)
     again, _ = lv.load_model(copy)
     x = torch.randint(0, 256, (2, SIZE, SIZE, 3), dtype=torch.uint8)
     tok = torch.from_numpy(np.stack([lv.encode_text(INSTR["red"], meta["vocab"], CFG.max_tokens)] * 2))
@@ -363,14 +386,14 @@ def test_checkpoint_round_trip_without_pickle(trained, tmp_path):
     # bad checkpoints are named
     with pytest.raises(InputError, match="config.json is missing"):
         lv.load_model(tmp_path / "nothing")
-    (copy / lv.CONFIG_FILE).write_text("{not json")
+    (copy / lvc.CONFIG_FILE).write_text("{not json")
     with pytest.raises(InputError, match="not JSON"):
         lv.load_model(copy)
     meta2 = dict(meta, config=dict(meta["config"], hidden=CFG.hidden * 2))
-    (copy / lv.CONFIG_FILE).write_text(json.dumps(meta2))
+    (copy / lvc.CONFIG_FILE).write_text(json.dumps(meta2))
     with pytest.raises(InputError, match="does not fit"):
         lv.load_model(copy)
-    (copy / lv.CONFIG_FILE).write_text(json.dumps(dict(meta, format="other/9")))
+    (copy / lvc.CONFIG_FILE).write_text(json.dumps(dict(meta, format="other/9")))
     with pytest.raises(InputError, match="format"):
         lv.load_model(copy)
 
@@ -399,8 +422,8 @@ def test_interrupted_then_resumed_equals_uninterrupted(data, tmp_path, ema_decay
     (tmp_path / "cut").rename(tmp_path / "cut.old")
     res = lv.train(data, tmp_path / "cut", cfg)
     assert res["resumed_from_step"] == 5 and res["step"] == full["step"]
-    a = torch.load(tmp_path / "full" / lv.WEIGHTS_FILE, weights_only=True)
-    b = torch.load(tmp_path / "cut" / lv.WEIGHTS_FILE, weights_only=True)
+    a = torch.load(tmp_path / "full" / lvc.WEIGHTS_FILE, weights_only=True)
+    b = torch.load(tmp_path / "cut" / lvc.WEIGHTS_FILE, weights_only=True)
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     assert lv.train(data, tmp_path / "cut", cfg)["already_done"] is True
     with pytest.raises(InputError, match="another config or data set"):
@@ -411,9 +434,9 @@ def test_ema_policy_is_the_average_of_the_trained_weights(data, tmp_path):
     cfg = replace(CFG, ema_decay=0.95)
     lv.train(data, tmp_path / "ema", cfg)
     lv.train(data, tmp_path / "plain", replace(cfg, ema_decay=0.0))
-    policy = torch.load(tmp_path / "ema" / lv.WEIGHTS_FILE, weights_only=True)
-    raw = torch.load(tmp_path / "ema" / lv.TRAIN_STATE_FILE, weights_only=True)["raw_model"]
-    plain = torch.load(tmp_path / "plain" / lv.WEIGHTS_FILE, weights_only=True)
+    policy = torch.load(tmp_path / "ema" / lvc.WEIGHTS_FILE, weights_only=True)
+    raw = torch.load(tmp_path / "ema" / lvc.TRAIN_STATE_FILE, weights_only=True)["raw_model"]
+    plain = torch.load(tmp_path / "plain" / lvc.WEIGHTS_FILE, weights_only=True)
     # the averaging does not touch training: the trained weights are the plain run's ...
     assert all(torch.equal(raw[k], plain[k]) for k in plain)
     # ... but the policy runs their average: near the last weights, not equal to them
@@ -449,14 +472,14 @@ def test_same_seed_same_weights_other_seed_differs(data, tmp_path):
     cfg = replace(CFG, epochs=1)
     for name, seed in (("a", 0), ("b", 0), ("c", 1)):
         lv.train(data, tmp_path / name, replace(cfg, seed=seed))
-    w = {n: torch.load(tmp_path / n / lv.WEIGHTS_FILE, weights_only=True) for n in "abc"}
+    w = {n: torch.load(tmp_path / n / lvc.WEIGHTS_FILE, weights_only=True) for n in "abc"}
     assert all(torch.equal(w["a"][k], w["b"][k]) for k in w["a"])
     assert not all(torch.equal(w["a"][k], w["c"][k]) for k in w["a"])
 
 
 def test_registry_resolves_local_path(trained):
-    from signvla.policy.registry import make_policy, policy_names
-    from signvla.sim.evaluate import policy_cameras
+    from signvla.rollout.episode import policy_cameras
+    from signvla.rollout.policies import make_policy, policy_names
 
     assert "local:PATH" in policy_names()
     for name in (f"local:{trained}", f"local://{trained}"):
@@ -481,7 +504,7 @@ def test_train_policy_cli(demos, tmp_path, capsys):
     assert cli.main(args) == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["step"] == res["total_steps"] == 1 and res["data"]["episodes"] == 4
-    assert (out / lv.CONFIG_FILE).exists()
+    assert (out / lvc.CONFIG_FILE).exists()
     assert cli.main(["train-policy", "--data", str(demos), "--out", str(out), "--preset", "nope"]) == 1
     assert "unknown local VLA preset 'nope'" in capsys.readouterr().err
     assert cli.main(["train-policy", "--data", str(tmp_path / "none"), "--out", str(out)]) == 1
@@ -492,9 +515,10 @@ def test_train_policy_cli(demos, tmp_path, capsys):
 @pytest.mark.slow
 def test_runs_in_the_real_tabletop_env_through_the_harness(trained):
     pytest.importorskip("robosuite", reason="the tabletop suites need robosuite (extra 'sim')")
-    from signvla.policy.registry import make_policy
-    from signvla.sim.evaluate import policy_cameras, run_episode
-    from signvla.sim.tabletop import SimConfig, make_env
+    from signvla.rollout.episode import policy_cameras, run_episode
+    from signvla.rollout.policies import make_policy
+    from signvla.sim.envs import make_env
+    from signvla.sim.tabletop import SimConfig
 
     policy = make_policy(f"local:{trained}")
     env = make_env("object", 0, SimConfig(image_size=SIZE, cameras=policy_cameras(policy.metadata)))
@@ -516,30 +540,30 @@ def test_dagger_round_the_learner_drives_the_expert_labels(trained, tmp_path):
     """A DAgger round on the real tabletop env: the (toy) learner drives, every frame is
     labelled by the scripted expert, failed episodes are kept, the folder resumes."""
     pytest.importorskip("robosuite", reason="the tabletop suites need robosuite (extra 'sim')")
-    from signvla.sim.lerobot import LeRobotReader
+    from signvla.policy.lerobot import LeRobotReader
 
     out = tmp_path / "dagger"
-    res = lv.collect_demos(out, "object", init_states=[10], tasks=[6], image_size=SIZE,
+    res = collect_demos(out, "object", init_states=[10], tasks=[6], image_size=SIZE,
                            learner=str(trained), beta=0.5, replan_steps=1)
     assert res["recorded"] == 1  # kept whether or not the toy learner succeeded
     ep = LeRobotReader(out).read(0)
-    assert ep.extra["dagger"] == {"learner": str(trained), "beta": 0.5, "replan_steps": 1}
+    assert ep.extra["dagger"] == {"learner": f"local:{trained}", "beta": 0.5, "replan_steps": 1}
     assert ep.env_state is not None and ep.env_state.shape == (len(ep.actions), 6)
     assert set(np.unique(ep.actions[:, 6])) <= {-1.0, 1.0}  # the expert's binary gripper labels
-    expert = lv.collect_demos(tmp_path / "expert", "object", init_states=[10], tasks=[6],
+    expert = collect_demos(tmp_path / "expert", "object", init_states=[10], tasks=[6],
                               image_size=SIZE)
     e = LeRobotReader(tmp_path / "expert").read(0)
     n = min(len(e.states), len(ep.states))
     assert expert["recorded"] == 1 and np.abs(e.states[:n, :3] - ep.states[:n, :3]).max() > 0.01
-    again = lv.collect_demos(out, "object", init_states=[10], tasks=[6], image_size=SIZE,
+    again = collect_demos(out, "object", init_states=[10], tasks=[6], image_size=SIZE,
                              learner=str(trained), beta=0.5)
     assert again["recorded"] == 0 and again["skipped_existing"] == 1
     with pytest.raises(InputError, match="beta"):
-        lv.collect_demos(out, "object", init_states=[10], learner=str(trained), beta=2.0)
+        collect_demos(out, "object", init_states=[10], learner=str(trained), beta=2.0)
     with pytest.raises(InputError, match="no noise"):
-        lv.collect_demos(out, "object", init_states=[10], learner=str(trained), noise=0.3)
+        collect_demos(out, "object", init_states=[10], learner=str(trained), noise=0.3)
     with pytest.raises(InputError, match="replan_steps"):
-        lv.collect_demos(out, "object", init_states=[10], replan_steps=8)
+        collect_demos(out, "object", init_states=[10], replan_steps=8)
 
 
 @pytest.mark.slow
@@ -548,10 +572,10 @@ def test_grasp_rotation_targets_are_what_the_expert_turns_by(tmp_path):
     is the one the expert used in that demo, so the rotation target times the expert's gain
     is its recorded rotation action (wherever that is not clipped)."""
     pytest.importorskip("robosuite", reason="the tabletop suites need robosuite (extra 'sim')")
-    from signvla.policy.scripted import ExpertConfig
+    from signvla.sim.expert import ExpertConfig
 
-    lv.collect_demos(tmp_path / "d", "object", init_states=[10, 11], tasks=[1], image_size=SIZE)
-    d = lv.load_demos([tmp_path / "d"], SIZE, use_wrist=False, grasp_rotation=True)
+    collect_demos(tmp_path / "d", "object", init_states=[10, 11], tasks=[1], image_size=SIZE)
+    d = lv.load_demos([tmp_path / "d"], SIZE, use_wrist=False, grasp_rotation=labels().grasp_rotation_targets)
     assert d.grasp_rotation.shape == (len(d), 3)
     known = ~np.isnan(d.grasp_rotation[:, 0])
     assert known.mean() > 0.5  # unknown only after an expert retry
@@ -559,5 +583,5 @@ def test_grasp_rotation_targets_are_what_the_expert_turns_by(tmp_path):
     predicted = np.clip(ExpertConfig().rot_gain * d.grasp_rotation[known], -1.0, 1.0)
     np.testing.assert_allclose(predicted, recorded, atol=1e-3)
     assert np.abs(recorded).max() > 0.5  # the expert did turn (the check is not vacuous)
-    yaws = lv.expert_grasp_yaws([("object", 1, 10), ("object", 1, 11)])
+    yaws = labels().expert_grasp_yaws([("object", 1, 10), ("object", 1, 11)])
     assert len(set(np.round(list(yaws.values()), 3))) == 2  # layouts differ, so do the grasps

@@ -11,8 +11,8 @@ import pytest
 from signvla import cli
 from signvla.errors import InputError
 from signvla.policy.echo import EchoPolicy
-from signvla.policy.registry import make_policy, policy_names
 from signvla.policy.remote import RemoteConfig, is_loopback, parse_address
+from signvla.rollout.policies import make_policy, policy_names
 
 
 def test_policy_names_and_bad_names():

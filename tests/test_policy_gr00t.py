@@ -18,8 +18,8 @@ zmq = pytest.importorskip("zmq", reason="pyzmq (signvla[remote]) not installed")
 from serving import serve_policy_subprocess  # noqa: E402
 from signvla.policy.base import NOOP_ACTION, PolicyError  # noqa: E402
 from signvla.policy.echo import EchoPolicy, expected_chunk  # noqa: E402
-from signvla.policy.gr00t import Gr00tClient, Gr00tServer, RemoteServerError  # noqa: E402
-from signvla.policy.remote import RemoteConfig  # noqa: E402
+from signvla.policy.gr00t import Gr00tClient, Gr00tServer  # noqa: E402
+from signvla.policy.remote import RemoteConfig, RemoteServerError  # noqa: E402
 from signvla.policy.wrappers import ChunkBroker, SafePolicy, SafetyConfig  # noqa: E402
 
 pytestmark = pytest.mark.network

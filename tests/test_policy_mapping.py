@@ -176,3 +176,43 @@ def test_missing_observation_keys_are_named():
     del obs["agentview_image"]
     with pytest.raises(InputError, match="agentview_image"):
         m.libero_to_gr00t(obs, "x", batched=False)
+
+
+def test_orientations_are_decided_in_one_place():
+    """Observation arrays are bottom-row-first (OpenGL); policies get them rotated 180 degrees
+    (LIBERO's training orientation); people get the upright view. An asymmetric image tells
+    each apart, and the conversions compose."""
+    from signvla.policy import orientation as o
+
+    upright = np.arange(2 * 3 * 3, dtype=np.uint8).reshape(2, 3, 3)
+    obs = o.from_upright(upright)
+    np.testing.assert_array_equal(obs, upright[::-1])
+    np.testing.assert_array_equal(o.to_upright(obs), upright)
+    np.testing.assert_array_equal(o.to_policy(obs), upright[:, ::-1])  # mirrored left-right
+    np.testing.assert_array_equal(o.policy_to_upright(o.to_policy(obs)), upright)
+    assert o.to_policy(obs).flags["C_CONTIGUOUS"] and o.to_upright(obs).flags["C_CONTIGUOUS"]
+
+
+def test_demo_robot_panel_is_the_upright_view_not_the_policy_mirror():
+    """The demo video's robot half shows what sim render and the web page show (it used to be
+    the left-right mirror)."""
+    pytest.importorskip("cv2", reason="the demo video needs OpenCV (extra 'vision')")
+    from types import SimpleNamespace
+
+    from signvla.app.demo import Compositor
+    from signvla.policy.orientation import from_upright
+
+    h = 96
+    upright = np.zeros((h, h, 3), np.uint8)
+    upright[:, : h // 2] = (255, 0, 0)  # left half red
+    upright[:, h // 2:] = (0, 0, 255)  # right half blue
+    upright[-8:] = (0, 255, 0)  # a green floor at the bottom
+    frames = []
+    env = SimpleNamespace(render=lambda cams, size: {"agentview_image": from_upright(upright)})
+    comp = Compositor(SimpleNamespace(write=frames.append), env, None, "scripted", "task", h, True)
+    comp.signer = np.zeros((h, h * 4 // 3, 3), np.uint8)
+    comp.on_step(SimpleNamespace(mode="act", index=0, instruction="", success=False, version=1), {})
+    robot = frames[0][:, h * 4 // 3:]
+    row = int(h * 0.7)  # below the status lines drawn at the top
+    assert tuple(robot[row, h // 8]) == (255, 0, 0) and tuple(robot[row, -h // 8]) == (0, 0, 255)
+    assert tuple(robot[-3, h // 2]) == (0, 255, 0)

@@ -24,8 +24,8 @@ from websockets.sync.server import serve  # noqa: E402
 from signvla.policy import codec_openpi  # noqa: E402
 from signvla.policy.base import NOOP_ACTION, PolicyError  # noqa: E402
 from signvla.policy.echo import EchoPolicy, expected_chunk  # noqa: E402
-from signvla.policy.openpi import OpenpiClient, OpenpiServer, RemoteServerError  # noqa: E402
-from signvla.policy.remote import RemoteConfig  # noqa: E402
+from signvla.policy.openpi import OpenpiClient, OpenpiServer  # noqa: E402
+from signvla.policy.remote import RemoteConfig, RemoteServerError  # noqa: E402
 from signvla.policy.wrappers import ChunkBroker, SafePolicy, SafetyConfig  # noqa: E402
 
 pytestmark = [pytest.mark.network,

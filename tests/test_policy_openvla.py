@@ -15,8 +15,8 @@ import pytest
 from signvla.policy import codec_jsonnumpy
 from signvla.policy.base import PolicyError, PolicyMetadata
 from signvla.policy.echo import EchoPolicy, expected_chunk
-from signvla.policy.openvla import OpenvlaClient, OpenvlaServer, RemoteServerError
-from signvla.policy.remote import RemoteConfig
+from signvla.policy.openvla import OpenvlaClient, OpenvlaServer
+from signvla.policy.remote import RemoteConfig, RemoteServerError
 
 pytestmark = pytest.mark.network
 

@@ -15,10 +15,11 @@ CASES = [("gr00t", {"api": "n1.5"}, "api=n1.5"), ("gr00t", {"api": "n1.6"}, "api
 
 @pytest.fixture(scope="module")
 def sim():
-    ev = pytest.importorskip("signvla.sim.evaluate", reason="simulation suites not available")
+    ev = pytest.importorskip("signvla.rollout.episode", reason="simulation suites not available")
     from signvla.errors import SignVLAError
     from signvla.sim.base import MAX_STEPS
-    from signvla.sim.tabletop import SimConfig, make_env
+    from signvla.sim.envs import make_env
+    from signvla.sim.tabletop import SimConfig
 
     try:
         env = make_env("object", 0, SimConfig(render=False))
@@ -38,7 +39,7 @@ def _episode(ev, env, policy, max_steps):
 
 @pytest.fixture(scope="module")
 def direct(sim):
-    from signvla.policy.registry import make_policy
+    from signvla.rollout.policies import make_policy
 
     ev, env, max_steps = sim
     return _episode(ev, env, make_policy("scripted"), max_steps)
@@ -48,7 +49,7 @@ def direct(sim):
                          ids=["gr00t-n1.5", "gr00t-n1.6", "openpi", "openvla"])
 def test_served_scripted_expert_succeeds_like_the_direct_one(sim, direct, protocol, server_kw, query):
     from signvla.policy.cli import make_server
-    from signvla.policy.registry import make_policy
+    from signvla.rollout.policies import make_policy
 
     ev, env, max_steps = sim
     ref, ref_actions = direct
@@ -65,3 +66,43 @@ def test_served_scripted_expert_succeeds_like_the_direct_one(sim, direct, protoc
     # same actions up to the float32 / quaternion round trip of the wire
     assert actions.shape == ref_actions.shape
     assert np.abs(actions - ref_actions).max() < 1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.network
+def test_served_expert_on_real_libero_over_gr00t():
+    """The remote path on real LIBERO: the expert served over GR00T gets the privileged
+    LIBERO geometry it needs (optional keys) and carries out LIBERO-Object's butter task as
+    the direct expert does."""
+    libero = pytest.importorskip("signvla.sim.libero", reason="needs the sim stage")
+    if not libero.libero_available():
+        pytest.skip("real LIBERO is not installed (extra 'libero')")
+    from signvla.policy.cli import make_server
+    from signvla.rollout.episode import run_episode
+    from signvla.rollout.policies import make_policy
+    from signvla.sim.envs import make_env
+    from signvla.sim.tabletop import SimConfig
+
+    env = make_env("libero_object", 6, SimConfig(render=False))
+    try:
+        direct = run_episode(env, make_policy("scripted"), 0, max_steps=280)
+        with make_server("gr00t", make_policy("scripted"), port=0) as server:
+            client = make_policy(f"gr00t://127.0.0.1:{server.port}?timeout=20")
+            assert "<object>_bbox?" in client.metadata.privileged_keys
+            served = run_episode(env, client, 0, max_steps=280)
+            client.close()
+    finally:
+        env.close()
+    assert direct.success and served.success and served.policy_errors == 0
+    assert served.steps == direct.steps
+
+
+def test_optional_privileged_keys_are_sent_where_present():
+    from signvla.policy.mapping import privileged_values
+
+    obs = {"butter_1_pos": [0, 0, 1], "butter_1_bbox": np.zeros(6), "plate_size": np.ones(3)}
+    got = privileged_values(obs, ["<object>_pos", "<object>_bbox?", "<object>_qpos?", "plate_size?"])
+    assert sorted(got) == ["butter_1_bbox", "butter_1_pos", "plate_size"]
+    assert privileged_values({"a_pos": 1}, ["<object>_bbox?"]) == {}
+    with pytest.raises(Exception, match="no observation key matches"):
+        privileged_values({"a_pos": 1}, ["<object>_bbox"])

@@ -52,7 +52,8 @@ class LiberoLikePolicy:
 
 def test_our_openpi_client_against_upstream_websocket_policy_server():
     ops = pytest.importorskip("openpi_server", reason="openpi-server (PyPI) not installed")
-    from signvla.policy.openpi import OpenpiClient, RemoteServerError
+    from signvla.policy.openpi import OpenpiClient
+    from signvla.policy.remote import RemoteServerError
 
     policy = LiberoLikePolicy()
     port = free_port()
@@ -147,7 +148,8 @@ def test_our_openvla_client_against_the_deploy_py_layout(variant, tmp_path):
     pytest.importorskip("fastapi", reason="fastapi not installed")
     pytest.importorskip("uvicorn", reason="uvicorn not installed")
     pytest.importorskip("json_numpy", reason="json-numpy not installed")
-    from signvla.policy.openvla import OpenvlaClient, RemoteServerError
+    from signvla.policy.openvla import OpenvlaClient
+    from signvla.policy.remote import RemoteServerError
 
     script = tmp_path / "deploy_layout.py"
     script.write_text(DEPLOY_LAYOUT)

@@ -26,6 +26,7 @@ def make_seq(t=6, seed=0, pose=True) -> LandmarkSequence:
     rng = np.random.default_rng(seed)
     lm = rng.random((t, 2, 21, 3)).astype(np.float32)
     lm[..., 2] -= 0.5
+    lm[:, :, 0, 2] = 0.0  # MediaPipe's convention: z relative to the wrist (landmarks.convention)
     present = rng.random((t, 2)) > 0.3
     present[0] = [True, False]
     score = np.where(present, rng.uniform(0.5, 1.0, (t, 2)), 0.0)
@@ -165,6 +166,7 @@ def test_we_read_what_pose_format_writes(tmp_path):
     t = 5
     rng = np.random.default_rng(1)
     data = rng.random((t, 1, 576, 3)).astype(np.float32) * [320, 240, 1]
+    data[:, :, [33 + 468, 33 + 468 + 21], 2] = 0.0  # hand z relative to the wrist, as MediaPipe
     conf = np.ones((t, 1, 576), np.float32)
     conf[2, 0, 33 + 468:33 + 468 + 21] = 0  # left hand missing in frame 2
     header = PoseHeader(0.2, PoseHeaderDimensions(320, 240, 0), pf_components())

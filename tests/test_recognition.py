@@ -274,6 +274,34 @@ def test_metrics_equal_a_hand_computation():
         score_metrics(y, s[:, :3], glosses)
 
 
+def test_evaluation_and_training_results_are_typed_and_dict_as_before(toy_sets, tmp_path):
+    """Typed, frozen results; ``to_dict()`` keeps the report's keys in their order (the
+    ``--json`` output and report.json do not change)."""
+    import dataclasses
+
+    from signvla.recognition.evaluate import EvalResult, evaluate_clips
+    from signvla.recognition.train import TrainResult
+
+    r = score_metrics(np.array([0, 1, 1]), np.eye(3)[[0, 1, 0]], ("A", "B", "C"))
+    assert isinstance(r, EvalResult) and (r.top1, r.top5, r.samples) == (r["top1"], 100.0, 3)
+    assert list(r.to_dict()) == ["samples", "top1", "top5", "per_class", "perfect_classes",
+                                 "mean_class_accuracy", "confusion", "top_confusions"]
+    assert json.loads(json.dumps(r.to_dict()))["confusion"] == [[1, 0, 0], [1, 1, 0], [0, 0, 0]]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        r.samples = 4  # type: ignore[misc]
+    with pytest.raises(KeyError, match="choose one of: samples, top1"):
+        r["top10"]
+    vocab, sets = toy_sets
+    res = fit(sets["train"], sets["train"], vocab,
+              get_preset("tiny").with_overrides(epochs=1, threads=1), tmp_path / "t.pt")
+    assert isinstance(res, TrainResult)
+    assert list(res.to_dict()) == ["checkpoint", "metrics", "resumed_from_epoch", "skipped"]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        res.skipped = True  # type: ignore[misc]
+    ev = evaluate_clips(load_recognizer(tmp_path / "t.pt"), sets["train"])
+    assert list(ev.to_dict())[-1] == "signers" and ev.signers == ev["signers"]
+
+
 def test_report_files(tmp_path):
     y = np.array([0, 1, 1])
     s = np.eye(3)[[0, 1, 0]]

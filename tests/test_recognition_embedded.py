@@ -1,5 +1,5 @@
-"""The embedded checkpoints (scripts/train_embedded.sh) load by name and recognise SYNTHETIC
-signs of signers they were not trained on."""
+"""The embedded checkpoints (`signvla recipe commands|alphabet`) load by name and recognise
+SYNTHETIC signs of signers they were not trained on."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from signvla.recognition.sequence import to_window  # noqa: E402
 
 def _need(name: str) -> None:
     if not (embedded_dir() / EMBEDDED[name]).is_file():
-        pytest.skip(f"embedded checkpoint {EMBEDDED[name]} not built yet (scripts/train_embedded.sh)")
+        pytest.skip(f"embedded checkpoint {EMBEDDED[name]} not built yet (signvla recipe {name})")
 
 
 @pytest.mark.parametrize("name,vocab,n", [("commands", "commands+idle", 34),

@@ -27,7 +27,8 @@ MILK = "pick up the milk and place it in the basket"
 
 @pytest.fixture(scope="module")
 def env():
-    from signvla.sim.tabletop import SimConfig, make_env
+    from signvla.sim.envs import make_env
+    from signvla.sim.tabletop import SimConfig
 
     e = make_env("object", 6, SimConfig(render=False))
     yield e
@@ -35,7 +36,7 @@ def env():
 
 
 def _controller(env, policy=None, **cfg):
-    from signvla.policy.registry import make_policy
+    from signvla.rollout.policies import make_policy
 
     c = RobotController(env, policy or make_policy("scripted"), InstructionSlot(),
                         RuntimeConfig(**cfg))
@@ -108,7 +109,7 @@ def test_stop_holds_the_arm_on_the_next_control_step(env):
 def test_stop_arriving_while_the_policy_thinks_wins(env):
     """STOP committed by the sign side during a (slow) policy call: the chunk it returns is
     not applied."""
-    from signvla.policy.registry import make_policy
+    from signvla.rollout.policies import make_policy
 
     inner = make_policy("scripted")
 
@@ -147,7 +148,7 @@ def test_hold_action_keeps_the_gripper_and_brakes_to_the_anchor():
 @pytest.mark.slow
 @pytest.mark.network
 def test_policy_server_dying_mid_run_holds_the_robot_and_reports(env, tmp_path):
-    from signvla.policy.registry import make_policy
+    from signvla.rollout.policies import make_policy
 
     proc, port = serve_policy_subprocess(tmp_path, "gr00t", "--policy", "scripted")
     try:
@@ -179,7 +180,7 @@ def test_policy_server_dying_mid_run_holds_the_robot_and_reports(env, tmp_path):
 @pytest.mark.slow
 def test_live_runtime_control_thread_is_not_blocked_by_perception(env):
     """Control keeps stepping at ~20 Hz while the sign side is busy (here: sleeping)."""
-    from signvla.policy.registry import make_policy
+    from signvla.rollout.policies import make_policy
 
     c = RobotController(env, make_policy("scripted"), InstructionSlot(),
                         RuntimeConfig(wait_steps=0))
@@ -203,3 +204,35 @@ def test_live_runtime_control_thread_is_not_blocked_by_perception(env):
     rt._control_thread.join(5)
     assert c.index >= 12  # ~20 steps in 1 s on an idle machine; generous for CI load
     assert any(s.mode == "act" for s in c.steps)
+
+
+@pytest.mark.slow
+@pytest.mark.mediapipe
+def test_lockstep_driver_pipelined_gives_the_sequential_result(env):
+    """The demo's lockstep driver with MediaPipe on its own thread (lossless) is still
+    deterministic: on a rendered SYNTHETIC-signer clip read by the real MediaPipe, commits,
+    session events and every control step equal the one-thread run's."""
+    pytest.importorskip("mediapipe", reason="runs the real MediaPipe Hands (extra 'mediapipe')")
+    from signvla.app.pipeline import build_pipeline
+    from signvla.app.runtime import run_lockstep
+    from signvla.data.synth import generate_stream
+    from signvla.rollout.policies import make_policy
+    from signvla.sources import Frame
+
+    st = generate_stream("YES", signer=100, seed=0, render=True)
+    fps = float(st.truth.fps)
+    frames = [Frame(f, i / fps, i) for i, f in enumerate(st.frames)]
+    h, w = st.frames.shape[1:3]
+    runs = []
+    for pipelined in (False, True):
+        pipe = build_pipeline("signs", "object", "live", "yes", aspect=w / h)
+        c = RobotController(env, make_policy("scripted"), InstructionSlot(), RuntimeConfig())
+        try:
+            r = run_lockstep(frames, pipe, c, fps, tail_steps=5, pipelined=pipelined)
+        finally:
+            pipe.extractor.close()
+        assert pipe.last_run.stats()["pipelined"] is pipelined
+        runs.append((r.commits, r.events, r.frames, [(s.index, s.mode, s.version)
+                                                     for s in c.steps]))
+    assert runs[0] == runs[1]
+    assert [x["gloss"] for x in runs[0][0]] == ["YES"] and runs[0][2] == len(frames)

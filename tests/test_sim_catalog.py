@@ -9,12 +9,11 @@ import json
 import math
 import subprocess
 import sys
-import types
 
 import numpy as np
 import pytest
 
-from signvla.errors import InputError, SignVLAError
+from signvla.errors import InputError
 from signvla.sim import predicates as P
 from signvla.sim.layout import LayoutConfig, _radius, sample_layout, state_rng
 from signvla.sim.objects import OBJECTS, get_object, object_key
@@ -41,7 +40,7 @@ GOAL = [
 
 def test_catalog_imports_without_mujoco():
     code = ("import sys, signvla.sim.suites, signvla.sim.objects, signvla.sim.predicates, "
-            "signvla.sim.layout, signvla.policy.scripted, signvla.sim.cli; "
+            "signvla.sim.layout, signvla.sim.expert, signvla.sim.cli, signvla.rollout.cli; "
             "bad = [m for m in ('robosuite', 'mujoco') if m in sys.modules]; "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)
@@ -167,7 +166,7 @@ def test_goal_met_needs_release():
 
 def test_scripted_policy_refuses_unknown_instruction():
     from signvla.policy.base import PolicyError
-    from signvla.policy.registry import make_policy
+    from signvla.rollout.policies import make_policy
 
     pol = make_policy("scripted")
     assert pol.metadata.needs_images is False and "<object>_pos" in pol.metadata.privileged_keys
@@ -179,7 +178,7 @@ def test_scripted_policy_refuses_unknown_instruction():
 
 
 def test_eval_config_validation():
-    from signvla.sim.evaluate import EvalConfig
+    from signvla.rollout.evaluate import EvalConfig
 
     with pytest.raises(InputError, match="unknown suite 'spatial'"):
         EvalConfig(suites=("spatial",))
@@ -203,13 +202,13 @@ def test_sim_config_validation():
 
 
 def test_table_iii_layout():
-    from signvla.sim.evaluate import EvalConfig, format_tables, summarize
+    from signvla.rollout.evaluate import EvalConfig, format_tables, summarize
 
     cfg = EvalConfig(suites=("goal",), episodes=2, tasks=(0, 1))
     rows = [{"suite": "goal", "task_id": t, "init_state": k, "success": (t, k) != (1, 1), "steps": 80}
             for t in (0, 1) for k in (0, 1)]
     s = summarize(rows, cfg)
-    assert s["suites"][0]["successes"] == 3 and s["suites"][0]["episodes"] == 4
+    assert s.suites[0].successes == 3 and s.suites[0].episodes == 4
     text = format_tables(s)
     assert "| goal | 3/4 | 75.0% |" in text and "| 1 | put the cup in the box | 1/2 | 50.0% |" in text
 
@@ -217,7 +216,7 @@ def test_table_iii_layout():
 # -- LeRobot format (synthetic arrays, real parquet + real MP4) ------------------------------
 def test_lerobot_round_trip_and_resume(tmp_path):
     pytest.importorskip("av", reason="PyAV (the sim extra) writes the MP4s")
-    from signvla.sim.lerobot import LeRobotReader, LeRobotWriter
+    from signvla.policy.lerobot import LeRobotReader, LeRobotWriter
 
     rng = np.random.default_rng(0)
     n, size = 12, 32
@@ -262,7 +261,7 @@ def test_lerobot_round_trip_and_resume(tmp_path):
 
 
 def test_lerobot_bad_input_is_named(tmp_path):
-    from signvla.sim.lerobot import LeRobotReader, LeRobotWriter
+    from signvla.policy.lerobot import LeRobotReader, LeRobotWriter
 
     w = LeRobotWriter(tmp_path, image_size=16)
     with pytest.raises(InputError, match="observation.images.image"):
@@ -275,7 +274,7 @@ def test_lerobot_environment_state_round_trip_and_schema(tmp_path):
     """The privileged observation.environment_state (object and goal positions): written,
     declared in info.json, read back; a folder keeps one schema across resumes."""
     pytest.importorskip("av", reason="PyAV (the sim extra) writes the MP4s")
-    from signvla.sim.lerobot import ENV_STATE_KEY, LeRobotReader, LeRobotWriter
+    from signvla.policy.lerobot import ENV_STATE_KEY, LeRobotReader, LeRobotWriter
 
     n, size = 4, 16
     frames = {k: np.zeros((n, size, size, 3), np.uint8)
@@ -311,110 +310,13 @@ def test_lerobot_environment_state_round_trip_and_schema(tmp_path):
 
 
 def test_libero_state_uses_axis_angle():
-    from signvla.sim.lerobot import libero_state, quat_xyzw_to_axis_angle
+    from signvla.policy.lerobot import libero_state
+    from signvla.policy.mapping import quat2axisangle as quat_xyzw_to_axis_angle
 
     q = np.array([0.0, 0.0, math.sin(0.25), math.cos(0.25)])  # 0.5 rad about z
     np.testing.assert_allclose(quat_xyzw_to_axis_angle(q), [0, 0, 0.5], atol=1e-9)
     s = libero_state({"robot0_eef_pos": [1, 2, 3], "robot0_eef_quat": q, "robot0_gripper_qpos": [0.04, -0.04]})
     assert s.dtype == np.float32 and s.shape == (8,)
-
-
-# -- real LIBERO adapter --------------------------------------------------------------------
-def test_libero_adapter_without_libero_says_how_to_install(monkeypatch):
-    from signvla.sim import libero_adapter
-
-    monkeypatch.setitem(sys.modules, "libero", None)  # as if not installed, even where it is
-    with pytest.raises(SignVLAError, match="pip install hf-libero"):
-        libero_adapter.libero_task_specs("libero_object")
-    with pytest.raises(InputError, match="choose one of: libero_spatial"):
-        libero_adapter._suite("libero_100")
-
-
-def _standin_libero(monkeypatch, tmp_path, calls):
-    """A stand-in for the ``libero`` package in LIBERO's module layout and API, recording calls.
-
-    It is a fake of the *interface* only (no simulation), used to check that the adapter calls
-    LIBERO the way LIBERO's own evaluation scripts do."""
-    bddl_root = tmp_path / "bddl_files"
-    (bddl_root / "libero_object").mkdir(parents=True)
-    (bddl_root / "libero_object" / "task0.bddl").write_text("(define (problem stand-in))")
-
-    class Task:
-        name = "pick_up_the_milk_and_place_it_in_the_basket"
-        language = "pick up the milk and place it in the basket"
-        problem_folder = "libero_object"
-        bddl_file = "task0.bddl"
-
-    class Suite:
-        def get_num_tasks(self):
-            return 1
-
-        def get_task(self, i):
-            return Task()
-
-        def get_task_init_states(self, i):
-            return np.zeros((3, 5))
-
-    class Env:
-        def __init__(self, **kw):
-            calls.append(("init", kw))
-            self.t = 0
-
-        def seed(self, s):
-            calls.append(("seed", s))
-
-        def reset(self):
-            calls.append(("reset",))
-
-        def set_init_state(self, state):
-            calls.append(("set_init_state", state.shape))
-            return {"agentview_image": np.zeros((8, 8, 3), np.uint8), "robot0_eef_pos": np.zeros(3)}
-
-        def step(self, action):
-            self.t += 1
-            calls.append(("step", list(action)))
-            return {"agentview_image": np.zeros((8, 8, 3), np.uint8)}, 0.0, False, {}
-
-        def check_success(self):
-            return self.t >= 2
-
-        def close(self):
-            calls.append(("close",))
-
-    pkg = types.ModuleType("libero")
-    inner = types.ModuleType("libero.libero")
-    inner.get_libero_path = lambda key: str(bddl_root) if key == "bddl_files" else str(tmp_path)
-    bench = types.ModuleType("libero.libero.benchmark")
-    bench.get_benchmark_dict = lambda: {"libero_object": Suite}
-    envs = types.ModuleType("libero.libero.envs")
-    envs.OffScreenRenderEnv = Env
-    for name, mod in (("libero", pkg), ("libero.libero", inner), ("libero.libero.benchmark", bench),
-                      ("libero.libero.envs", envs)):
-        monkeypatch.setitem(sys.modules, name, mod)
-
-
-def test_libero_adapter_drives_libero_api(monkeypatch, tmp_path):
-    from signvla.sim.libero_adapter import LiberoEnv, libero_task_specs
-    from signvla.sim.tabletop import SimConfig
-
-    calls: list = []
-    _standin_libero(monkeypatch, tmp_path, calls)
-    specs = libero_task_specs("libero_object")
-    assert specs[0].instruction == "pick up the milk and place it in the basket"
-    assert specs[0].num_init_states == 3
-    env = LiberoEnv("libero_object", 0, SimConfig(image_size=128))
-    kw = calls[0][1]
-    assert kw["bddl_file_name"].endswith("libero_object/task0.bddl")
-    assert kw["camera_heights"] == kw["camera_widths"] == 128
-    obs = env.reset(2)
-    assert "agentview_image" in obs and ("set_init_state", (5,)) in calls
-    _, _, done, info = env.step(np.array([0, 0, 1, 0, 0, 0, 2.0]))
-    assert calls[-1] == ("step", [0, 0, 1, 0, 0, 0, 1.0]) and not done  # clipped to [-1, 1]
-    _, _, done, info = env.step(np.zeros(7))
-    assert done and info["success"]
-    with pytest.raises(InputError, match="init_state 3 out of range"):
-        env.reset(3)
-    env.close()
 
 
 def _xyzw(yaw: float) -> np.ndarray:
@@ -429,7 +331,7 @@ def test_expert_grasp_yaw_is_continuous_in_the_box_orientation(name):
     """Every grasp the expert may choose for a box, at every orientation a layout can give it,
     lies >= 15 degrees inside the yaw window: the turn is a continuous function of the box's
     orientation (no layout where +1 degree turns the hand one way and -1 degree the other)."""
-    from signvla.policy.scripted import ExpertConfig, ScriptedPolicy
+    from signvla.sim.expert import ExpertConfig, ScriptedPolicy
 
     spec = get_object(name)
     cfg = ExpertConfig()
@@ -449,7 +351,7 @@ def test_expert_grasp_yaw_is_continuous_in_the_box_orientation(name):
 def test_expert_old_yaw_window_was_discontinuous():
     """The check above can fail: with the window at -pi/2 (before 2026-12-13) the butter's
     long-side grasp jumps by ~180 degrees as the box turns through 0."""
-    from signvla.policy.scripted import ExpertConfig, ScriptedPolicy
+    from signvla.sim.expert import ExpertConfig, ScriptedPolicy
 
     expert = ScriptedPolicy(ExpertConfig(yaw_window=-math.pi / 2))
     butter = get_object("butter")
@@ -459,7 +361,7 @@ def test_expert_old_yaw_window_was_discontinuous():
 
 
 def test_expert_config_rejects_a_bad_yaw_window():
-    from signvla.policy.scripted import ExpertConfig
+    from signvla.sim.expert import ExpertConfig
 
     with pytest.raises(ValueError, match="yaw_window.*0.5"):
         ExpertConfig(yaw_window=0.5)

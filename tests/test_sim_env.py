@@ -98,7 +98,8 @@ def test_action_convention_up_and_close(milk_env):
 
 
 def test_init_states_repeat_and_regenerate(milk_env):
-    from signvla.sim.init_states import generate_task_states, load_init_states
+    from signvla.sim.init_states import load_init_states
+    from signvla.sim.layout_states import generate_task_states
 
     a = milk_env.reset(3)
     s3 = milk_env.flat_state()
@@ -120,8 +121,9 @@ def test_layouts_past_the_stored_init_states_extend_them_deterministically(milk_
     """Training layouts k >= 50 come from the same seed as the stored states, are the same
     whether generated in a used environment or a fresh one, and differ from each other;
     the stored states are served unchanged (evaluation never sees the extra ones)."""
-    from signvla.policy.local_vla import _layout_env
-    from signvla.sim.init_states import LayoutStates, generate_task_states, load_init_states
+    from signvla.sim.init_states import load_init_states
+    from signvla.sim.layout_states import LayoutStates, generate_task_states
+    from signvla.sim.layout_states import layout_env as _layout_env
 
     stored = load_init_states("object", 7)
     states = LayoutStates("object", 7, 53)
@@ -144,8 +146,7 @@ def test_layouts_past_the_stored_init_states_extend_them_deterministically(milk_
         assert "milk_pos" in obs
     finally:
         env.close()
-    with pytest.raises(Exception, match="only for the tabletop suites"):
-        _layout_env("libero_object", 0, 60, SimConfig(render=False))
+    # real LIBERO past its 50: LIBERO's own sampler (tests/test_libero_expert.py)
 
 
 def test_success_predicate_in_simulation(goal_env):
@@ -172,21 +173,21 @@ def test_success_predicate_in_simulation(goal_env):
 
 
 def test_scripted_expert_episode_succeeds(goal_env):
-    from signvla.policy.scripted import ScriptedPolicy
-    from signvla.sim.evaluate import run_episode
+    from signvla.rollout.episode import run_episode
+    from signvla.sim.expert import ScriptedPolicy
 
     r = run_episode(goal_env, ScriptedPolicy(), 0, max_steps=300)
     assert r.success and r.steps < 300 and r.policy_errors == 0
 
 
 def test_eval_harness_resumes_and_writes_video(tmp_path):
-    from signvla.sim.evaluate import EvalConfig, evaluate
+    from signvla.rollout.evaluate import EvalConfig, evaluate
 
     cfg = EvalConfig(suites=("goal",), tasks=(2,), episodes=2, out_dir=str(tmp_path / "ev"),
                      video_dir=str(tmp_path / "vid"), image_size=64)
     res = evaluate(cfg)
-    s = res["suites"][0]
-    assert s["successes"] == 2 and s["episodes"] == 2 and s["tasks"][0]["instruction"] == "move the apple to the left"
+    s = res.suites[0]
+    assert s.successes == 2 and s.episodes == 2 and s.tasks[0].instruction == "move the apple to the left"
     saved = json.loads((tmp_path / "ev" / "results.json").read_text())
     assert saved["suites"][0]["successes"] == 2
     vids = sorted((tmp_path / "vid" / "goal").glob("*.mp4"))
@@ -194,27 +195,27 @@ def test_eval_harness_resumes_and_writes_video(tmp_path):
     import imageio.v3 as iio
 
     frames = iio.imread(vids[0], plugin="pyav")
-    ep0 = next(e for e in res["episodes"] if e["init_state"] == 0)
+    ep0 = next(e for e in res.episodes if e["init_state"] == 0)
     assert frames.shape[1:] == (64, 64, 3) and len(frames) == 10 + ep0["steps"]
     # resume: a rerun finds both episodes done and runs none
     lines = (tmp_path / "ev" / "episodes.jsonl").read_text().splitlines()
     res2 = evaluate(cfg)
     assert (tmp_path / "ev" / "episodes.jsonl").read_text().splitlines() == lines
-    assert res2["suites"][0]["successes"] == 2
+    assert res2.suites[0].successes == 2
     bad = EvalConfig(suites=("goal",), tasks=(2,), episodes=2, out_dir=str(tmp_path / "ev"), max_steps=5)
     with pytest.raises(Exception, match="different settings"):
         evaluate(bad)
 
 
 def test_collect_records_a_lerobot_dataset(tmp_path):
-    from signvla.sim.collect import CollectConfig, collect
-    from signvla.sim.lerobot import LeRobotReader
+    from signvla.policy.lerobot import LeRobotReader
+    from signvla.rollout.collect import CollectConfig, collect
 
     cfg = CollectConfig(suites=("goal",), tasks=(6,), episodes=1, out=str(tmp_path / "demos"), image_size=64)
     res = collect(cfg)
-    assert res["recorded"] == 1 and res["failed"] == 0
+    assert res.recorded == 1 and res.failed == 0
     again = collect(cfg)
-    assert again["recorded"] == 0 and again["total_episodes"] == 1  # resumed, nothing redone
+    assert again.recorded == 0 and again.total_episodes == 1  # resumed, nothing redone
     r = LeRobotReader(tmp_path / "demos")
     ep = r.read(0)
     assert ep.instruction == "put the phone on the book"
@@ -227,8 +228,8 @@ def test_collect_records_a_lerobot_dataset(tmp_path):
 def test_perturb_changes_what_runs_not_what_on_step_records(goal_env):
     """DART's contract in the harness: the robot executes the perturbed action, on_step (the
     recorder) sees the policy's clean one."""
-    from signvla.policy.scripted import ScriptedPolicy
-    from signvla.sim.evaluate import run_episode
+    from signvla.rollout.episode import run_episode
+    from signvla.sim.expert import ScriptedPolicy
 
     executed, labels = [], []
 
@@ -250,8 +251,9 @@ def test_dart_demo_records_clean_labels_and_task_positions():
     """record_episode with noise: still succeeds (the expert recovers), the trajectory differs
     from the noise-free one, it is reproducible, and observation.environment_state holds the
     named object's and the basket's positions."""
-    from signvla.policy.scripted import ScriptedPolicy
-    from signvla.sim.collect import record_episode, task_positions
+    from signvla.rollout.collect import record_episode
+    from signvla.sim.expert import ScriptedPolicy
+    from signvla.sim.tabletop import task_positions
 
     env = TabletopEnv("object", 6, SimConfig(image_size=32))  # the butter
     try:
@@ -277,8 +279,8 @@ def test_dart_demo_records_clean_labels_and_task_positions():
 
 
 def test_task_positions_of_a_move_task_point_where_the_object_must_go():
-    from signvla.sim.collect import task_positions
     from signvla.sim.suites import MOVE_DISTANCE
+    from signvla.sim.tabletop import task_positions
 
     env = TabletopEnv("goal", 2, SimConfig(render=False))  # move the apple to the left
     try:
@@ -322,18 +324,18 @@ def test_every_task_builds_and_resets():
 
 @pytest.mark.slow
 def test_parallel_workers_match_serial(tmp_path):
-    from signvla.sim.evaluate import EvalConfig, evaluate
+    from signvla.rollout.evaluate import EvalConfig, evaluate
 
     cfg = EvalConfig(suites=("object",), tasks=(1,), episodes=2, workers=2)
     res = evaluate(cfg)
     serial = evaluate(EvalConfig(suites=("object",), tasks=(1,), episodes=2))
-    key = [(e["init_state"], e["success"], e["steps"]) for e in res["episodes"]]
-    assert key == [(e["init_state"], e["success"], e["steps"]) for e in serial["episodes"]]
+    key = [(e["init_state"], e["success"], e["steps"]) for e in res.episodes]
+    assert key == [(e["init_state"], e["success"], e["steps"]) for e in serial.episodes]
 
 
 def test_expert_replans_when_the_instruction_changes(goal_env):
     """The app switches instructions mid-episode when a new sign command is confirmed."""
-    from signvla.policy.scripted import ScriptedPolicy
+    from signvla.sim.expert import ScriptedPolicy
 
     pol = ScriptedPolicy()
     obs = goal_env.reset(1)

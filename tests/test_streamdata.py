@@ -72,7 +72,7 @@ def test_mediapipe_stream_files_become_labelled_windows(tmp_path):
 @pytest.mark.slow
 @pytest.mark.mediapipe
 def test_a_rendered_stream_read_by_mediapipe_round_trips_into_labelled_windows(tmp_path):
-    """read_rendered_stream (what scripts/render_mp_streams.py and eval_rendered_streams.py
+    """read_rendered_stream (what signvla recipe signs and tools/eval_rendered_streams.py
     write) keeps the ground-truth timings, and mediapipe_stream_clipset reads them back."""
     pytest.importorskip("mediapipe", reason="needs the real MediaPipe (extra 'vision')")
     pytest.importorskip("mujoco", reason="rendering the synthetic signer needs mujoco")

@@ -29,13 +29,13 @@ import pytest
 
 from signvla.app.web import (
     FRAME_HEADER,
-    RateAdapter,
     ServeConfig,
     image_size,
     is_loopback,
     tokens_equal,
 )
 from signvla.errors import InputError
+from signvla.stream.rate import RateAdapter
 
 ROOT = Path(__file__).resolve().parents[1]
 TOKEN = "test-token-0123456789"
@@ -43,7 +43,7 @@ COMMAND = "PICK BUTTER PUT IN BASKET YES"
 INSTRUCTION = "pick up the butter and place it in the basket"
 # The demo's synthetic signer (held out: ids >= 100 are in no training set). This test is about
 # the page and its transport; how well the recogniser reads rendered signers in general is
-# measured elsewhere (scripts/eval_rendered_streams.py: 6 of 11 commands).
+# measured elsewhere (tools/eval_rendered_streams.py: 6 of 11 commands).
 SIGNER, SIGNER_SEED = 100, 0
 ARTIFACTS = Path(os.environ.get("SIGNVLA_TEST_ARTIFACTS", ROOT / "runs" / "web"))
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
@@ -84,6 +84,36 @@ def test_cli_refuses_public_bind_without_token(monkeypatch, capsys):
     assert "0.0.0.0" in err and "--token" in err
     assert main(["serve", "--token", "abc"]) == 1
     assert "at least 8" in capsys.readouterr().err
+
+
+def test_wire_format_and_token_sources():
+    """The codec and the token rules without a server: what the page sends parses back, bad
+    messages are refused with the reason, and a token counts from query, cookie or bearer."""
+    from signvla.app.web.auth import presents_token, same_origin, token_cookie
+    from signvla.app.web.protocol import parse_control, parse_frame, view_message
+
+    msg = FRAME_HEADER.pack(0x01, 7, 1234.5) + b"\xff\xd8body"
+    assert parse_frame(msg) == (7, 1234.5, b"\xff\xd8body")
+    with pytest.raises(InputError, match="13-byte frame header"):
+        parse_frame(b"\x02" + msg[1:])
+    with pytest.raises(InputError, match="got 3 bytes"):
+        parse_frame(b"\x01ab")
+    assert view_message(b"JPG") == b"\x02JPG"
+    assert parse_control('{"type": "stop"}', 64) == {"type": "stop"}
+    with pytest.raises(InputError, match="limit is 64"):
+        parse_control('{"type": "gloss", "gloss": "' + "A" * 64 + '"}', 64)
+    with pytest.raises(InputError, match="not JSON"):
+        parse_control("{type: stop}", 64)
+    with pytest.raises(InputError, match='"type"'):
+        parse_control('[{"type": "stop"}]', 64)
+    assert presents_token(f"/?token={TOKEN}", {}, TOKEN)
+    assert presents_token("/", {"Cookie": f"a=b; {token_cookie(TOKEN).split(';')[0]}"}, TOKEN)
+    assert presents_token("/ws", {"Authorization": f"Bearer {TOKEN}"}, TOKEN)
+    assert not presents_token("/?token=wrong-token", {"Authorization": "Basic x"}, TOKEN)
+    assert presents_token("/", {}, None)  # no token configured: nothing to present
+    assert same_origin({}) and same_origin({"Origin": "http://h:1", "Host": "H:1"})
+    assert not same_origin({"Origin": "http://evil.example", "Host": "h:1"})
+    assert not same_origin({"Origin": "file://h:1", "Host": "h:1"})
 
 
 def _jpeg(w=64, h=48) -> bytes:
@@ -517,8 +547,8 @@ def clip():
 def offline_reading(clip, served):
     """What the same sign side reads from the same clip offline (every frame, in order, at the
     clip's 15 fps through the same RateAdapter): the reference for the page."""
+    from signvla.app.pipeline import build_pipeline
     from signvla.data.synth.streams import read_y4m
-    from signvla.stream.cli import build_pipeline
 
     cfg = served.app.config
     frames, fps = read_y4m(clip)
@@ -581,7 +611,7 @@ def _subsequence(want: list[str], got: list[str]) -> bool:
 def test_sign_a_command_through_the_page(served, chromium_path, clip, offline_reading):
     if not served.embedded:
         pytest.skip("the embedded recognizer checkpoint (assets/checkpoints/signs+idle.pt) "
-                    "is missing: create it with scripts/train_embedded.sh")
+                    "is missing: create it with signvla recipe signs")
     from playwright.sync_api import sync_playwright
 
     readable = offline_reading["instruction"] == INSTRUCTION
@@ -763,11 +793,124 @@ def test_stop_button_and_keyboard_stop_the_robot(served, chromium_path):
             shutil.rmtree(user_dir, ignore_errors=True)
 
 
+def _now_text(page) -> dict:
+    """What a person sees: the state the page renders and the visible text of each part."""
+    return page.evaluate("""() => ({
+        state: document.getElementById('now').dataset.state,
+        label: document.getElementById('instruction-label').innerText,
+        headline: document.getElementById('instruction').innerText,
+        pending: document.getElementById('pending').innerText,
+        robot: document.getElementById('robot-mode').innerText,
+        typedError: document.getElementById('typed-error').innerText,
+        errors: document.getElementById('errors').innerText,
+        yes: document.getElementById('yes').disabled,
+        no: document.getElementById('no').disabled,
+        ends: Array.from(document.querySelectorAll('#glosses li.ends')).map(li => li.innerText),
+    })""")
+
+
+def _until(page, state: str, timeout: float = 30.0, pending: str = "") -> dict:
+    """Wait for the page's state (and, with ``pending``, for that text in the pending line:
+    typed signs reach the page one at a time, so a state can be shown before the last sign)."""
+    end = time.monotonic() + timeout
+    now = _now_text(page)
+    while now["state"] != state or pending not in now["pending"]:
+        assert time.monotonic() < end, f"the page never reached {state!r} ({pending!r}): {now}"
+        time.sleep(0.2)
+        now = _now_text(page)
+    return now
+
+
+def _type(page, *glosses: str) -> None:
+    for g in glosses:
+        page.fill("#typed", g)
+        page.press("#typed", "Enter")
+
+
+@pytest.mark.browser
+@pytest.mark.network
+@pytest.mark.sim
+@pytest.mark.mediapipe
+@pytest.mark.slow
+def test_the_page_shows_one_true_state_through_every_transition(served, chromium_path):
+    """idle -> (bad sign) -> reading -> pending -> acting -> done -> stopped -> (reset) idle,
+    each checked by what the page shows: one state, its headline, the robot note, which of
+    YES / NO can be pressed, and errors where they belong and gone when they no longer apply."""
+    from playwright.sync_api import sync_playwright
+
+    _wait_idle(served)
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    with sync_playwright() as pw:
+        ctx, user_dir = _launch(pw, chromium_path, None)
+        try:
+            page = ctx.new_page()
+            page.goto(f"http://127.0.0.1:{served.port}/?token={TOKEN}&camera=off")
+            page.wait_for_function("() => window.signvla && window.signvla.ready", timeout=60000)
+            page.keyboard.press("r")  # a known start, whatever an earlier test left
+            now = _until(page, "idle")
+            assert now["headline"] == "waiting for a command" and "STOPPED" not in now["headline"]
+            assert now["yes"] and now["no"] and now["pending"] == "\u2014"
+            # A bad sign: its error next to the input box, not the page's error line.
+            page.click("summary")
+            _type(page, "KETCHUPX")
+            page.wait_for_function(
+                "() => document.getElementById('typed-error').innerText.includes('KETCHUPX')",
+                timeout=20000)
+            assert not _now_text(page)["errors"]
+            # An incomplete command: reading; NO may discard it, YES has nothing to run.
+            _type(page, "PICK", "BUTTER")
+            now = _until(page, "reading", pending="PICK BUTTER")
+            assert "PICK BUTTER" in now["pending"] and "not a whole command" in now["pending"]
+            assert now["yes"] and not now["no"]
+            assert not now["typedError"]  # an accepted sign clears the old mistake
+            # A whole command: pending, YES enabled.
+            _type(page, "PUT", "IN", "BASKET")
+            now = _until(page, "pending")
+            assert INSTRUCTION in now["pending"] and "YES to run" in now["pending"]
+            assert not now["yes"] and not now["no"]
+            page.screenshot(path=str(ARTIFACTS / "state_pending.png"), full_page=True)
+            # Confirm: acting, the instruction in the headline and in the robot note.
+            page.click("#yes")
+            now = _until(page, "acting")
+            assert now["label"].lower() == "robot is doing" and now["headline"] == INSTRUCTION
+            assert now["yes"] and now["pending"] == "\u2014"
+            assert now["ends"][-1] == "YES"  # the command's last sign ends its group
+            # Done: the task's success is shown once, in the headline and the note.
+            now = _until(page, "done", timeout=240)
+            assert "task done" in now["label"].lower() and now["headline"] == INSTRUCTION
+            assert "task done" in now["robot"]
+            page.screenshot(path=str(ARTIFACTS / "state_done.png"), full_page=True)
+            # STOP: stopped, and "task done" does not stick to it.
+            page.click("#stop")
+            now = _until(page, "stopped")
+            assert now["headline"] == "the robot holds still"
+            assert "task done" not in now["robot"] and "task done" not in now["label"].lower()
+            end = time.monotonic() + 20
+            while "STOP" not in _now_text(page)["robot"]:
+                assert time.monotonic() < end, _now_text(page)
+                time.sleep(0.2)
+            # Another mistake, then reset: idle again, not STOPPED, the mistake gone.
+            _type(page, "NOPE")
+            page.wait_for_function(
+                "() => document.getElementById('typed-error').innerText.includes('NOPE')",
+                timeout=20000)
+            page.click("#reset")
+            now = _until(page, "idle")
+            assert now["headline"] == "waiting for a command" and "STOPPED" not in now["robot"]
+            assert not now["typedError"] and not now["errors"]
+            assert served.app.runtime.slot.get().stopped is False
+            page.screenshot(path=str(ARTIFACTS / "state_reset.png"), full_page=True)
+        finally:
+            ctx.close()
+            shutil.rmtree(user_dir, ignore_errors=True)
+
+
 @pytest.mark.network
 def test_cli_serves_the_page_and_reports_a_runtime_that_cannot_start(tmp_path):
     """`signvla serve` as a user runs it: the page is served at once, a runtime that cannot
-    start (here: a checkpoint that does not exist) is reported on the page and in /health
-    instead of killing the server, and Ctrl-C ends it with a summary."""
+    start (here: a checkpoint file that is not a checkpoint; a name that does not exist is
+    refused before the server starts) is reported on the page and in /health instead of
+    killing the server, and Ctrl-C ends it with the summary docs/webapp.md promises."""
     pytest.importorskip("websockets", reason="the web app needs websockets (extra 'web')")
     import re
     import signal
@@ -775,6 +918,7 @@ def test_cli_serves_the_page_and_reports_a_runtime_that_cannot_start(tmp_path):
     from websockets.sync.client import connect
 
     missing = tmp_path / "missing.pt"
+    missing.write_bytes(b"not a checkpoint")
     env = {**os.environ, "SIGNVLA_NO_PROGRESS": "1"}
     env.pop("SIGNVLA_WEB_TOKEN", None)
     proc = subprocess.Popen([sys.executable, "-m", "signvla.cli", "serve", "--port", "0",
@@ -806,11 +950,12 @@ def test_cli_serves_the_page_and_reports_a_runtime_that_cannot_start(tmp_path):
             ws.send(FRAME_HEADER.pack(1, 1, 0.0) + _jpeg())
             assert "missing.pt" in _recv_json(ws, "error")["error"]
         proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=60)
+        out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0
+    assert "served" in err and "1 connection(s)" in err and "did not start" in err, err
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["ok"] is False and "missing.pt" in summary["error"]
     assert summary["connections"] == 1

@@ -13,32 +13,34 @@ import argparse
 import importlib
 import os
 import sys
+import textwrap
 from collections.abc import Sequence
 
 from signvla import __version__
-from signvla.console import emit, set_quiet
-from signvla.errors import SignVLAError
+from signvla.console import emit, info, set_quiet
+from signvla.errors import InputError, SignVLAError
 
 # name -> (module, one-line help). Order is the order of the pipeline.
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("signvla.app.cli", "Main job: a synthetic signer's video commands the robot end to end"),
     "doctor": ("signvla.doctor", "Report what is installed and working, and how to fix what is not"),
-    "extract": ("signvla.landmarks.cli", "Extract MediaPipe hand landmarks from videos, image folders or a webcam"),
+    "extract": ("signvla.data.extract", "Extract MediaPipe hand landmarks from videos, image folders or a webcam"),
     "pose": ("signvla.landmarks.cli", "Convert landmark files to and from pose-format .pose files"),
     "dataset": ("signvla.data.cli", "Turn ASL Citizen / WLASL / GISLR / a folder into a SignVLA dataset"),
     "synth": ("signvla.data.synth_cli", "Generate a synthetic-signer dataset (landmarks, optional video) or streams"),
     "train": ("signvla.recognition.cli", "Train a sign recognizer (attn-lstm or lstm) on a dataset"),
     "evaluate": ("signvla.recognition.cli", "Evaluate a recognizer: top-1/top-5, per-class table, confusion matrix"),
     "ablate": ("signvla.recognition.cli", "Train and evaluate LSTM vs Attn-LSTM side by side (paper Table I)"),
+    "recipe": ("signvla.recognition.recipes", "Rebuild a shipped recognizer checkpoint (commands, alphabet, signs) from the synthetic signer"),
     "recognize": ("signvla.recognition.cli", "Recognize the sign in one clip (video or landmark file)"),
-    "stream": ("signvla.stream.cli", "Live/streaming recognition with the stability buffer"),
+    "stream": ("signvla.app.stream_cli", "Live/streaming recognition with the stability buffer"),
     "translate": ("signvla.language.cli", "Turn a gloss sequence into a validated robot instruction"),
-    "sim": ("signvla.sim.cli", "LIBERO-style simulation: list suites, evaluate policies, collect demos"),
-    "serve-policy": ("signvla.policy.cli", "Serve a local policy over the GR00T, openpi or OpenVLA protocol"),
-    "train-policy": ("signvla.policy.cli", "Train the small local vision-language-action policy on demos"),
+    "sim": ("signvla.rollout.cli", "LIBERO-style simulation: list suites, evaluate policies, collect demos"),
+    "serve-policy": ("signvla.rollout.cli", "Serve a local policy over the GR00T, openpi or OpenVLA protocol"),
+    "train-policy": ("signvla.rollout.cli", "Train the small local vision-language-action policy on demos"),
     "run": ("signvla.app.cli", "Live sign-to-robot runtime on a webcam or video"),
     "evaluate-e2e": ("signvla.app.cli", "Sign-conditioned evaluation: signer videos drive the full pipeline"),
-    "serve": ("signvla.app.cli", "Web app: browser camera -> signs -> robot, with YES/NO/STOP"),
+    "serve": ("signvla.app.web.cli", "Web app: browser camera -> signs -> robot, with YES/NO/STOP"),
 }
 
 
@@ -50,6 +52,19 @@ def _load(name: str):
     module, _ = COMMANDS[name]
     mod = importlib.import_module(module)
     return getattr(mod, _fn_name("add_", name) + "_args"), getattr(mod, _fn_name("cmd_", name))
+
+
+class UsageError(InputError):
+    """An argparse mistake (unknown flag, bad choice, missing argument), raised instead of
+    argparse's exit so :func:`main` reports it like every other user mistake: one line, exit
+    2, and with ``--json`` one JSON object."""
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse, but a mistake raises :class:`UsageError` (subparsers inherit the class)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        raise UsageError(f"{message} (see '{self.prog} --help')")
 
 
 def _top_parser() -> argparse.ArgumentParser:
@@ -72,30 +87,52 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars or status lines")
 
 
+def command_parser(name: str) -> argparse.ArgumentParser:
+    """The full parser of ``signvla NAME`` (for :func:`main` and :func:`flag_table`)."""
+    add_args, _ = _load(name)
+    parser = Parser(prog=f"signvla {name}", description=COMMANDS[name][1])
+    _add_common(parser)
+    add_args(parser)
+    return parser
+
+
+def _fail(name: str, message: str, as_json: bool, code: int) -> int:
+    """A user mistake: one line on stderr, and the JSON object when ``--json`` was asked for."""
+    print(f"signvla {name}: error: {message}", file=sys.stderr)
+    if as_json:
+        emit({"ok": False, "error": message})
+    return code
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    wants_json = "--json" in argv
     top = _top_parser()
     if not argv or argv[0] in ("-h", "--help"):
         top.print_help()
+        return 0
+    if argv[0] == "--flag-table":
+        sys.stdout.write(flag_table())
         return 0
     if argv[0] == "--version":
         top.parse_args(argv)
         return 0
     name = argv[0]
     if name not in COMMANDS:
-        top.print_usage(sys.stderr)
-        print(f"signvla: unknown command {name!r}; choose one of: {', '.join(COMMANDS)}",
-              file=sys.stderr)
+        msg = f"unknown command {name!r}; choose one of: {', '.join(COMMANDS)}"
+        print(f"signvla: error: {msg}", file=sys.stderr)
+        if wants_json:
+            emit({"ok": False, "error": msg})
         return 2
     try:
-        add_args, run = _load(name)
+        _, run = _load(name)
+        parser = command_parser(name)
     except (ImportError, AttributeError) as exc:
-        print(f"signvla {name}: not available: {exc}", file=sys.stderr)
-        return 3
-    parser = argparse.ArgumentParser(prog=f"signvla {name}", description=COMMANDS[name][1])
-    _add_common(parser)
-    add_args(parser)
-    args = parser.parse_args(argv[1:])
+        return _fail(name, f"not available: {exc}", wants_json, 3)
+    try:
+        args = parser.parse_args(argv[1:])
+    except UsageError as exc:
+        return _fail(name, str(exc), wants_json, 2)
     set_quiet(getattr(args, "quiet", False))
     if getattr(args, "json", False):
         os.environ.setdefault("SIGNVLA_NO_PROGRESS", "0")
@@ -104,8 +141,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except UsageError as exc:  # a sub-parser's own check after parsing
+        return _fail(name, str(exc), args.json, 2)
     except SignVLAError as exc:
-        print(f"signvla {name}: error: {exc}", file=sys.stderr)
+        # one line says what went wrong; what follows it (a policy server's own traceback)
+        # is detail, indented below it, and in full in the JSON "error"
+        first, _, detail = str(exc).partition("\n")
+        print(f"signvla {name}: error: {first}", file=sys.stderr)
+        if detail.strip():
+            info(textwrap.indent(detail.rstrip(), "    "))
         if args.json:
             emit({"ok": False, "error": str(exc)})
         return 1
@@ -115,6 +159,83 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.json:
             emit(result)
     return code
+
+
+def _flag_rows(prog: str, parser: argparse.ArgumentParser) -> list[tuple[str, str, str, str]]:
+    rows: list[tuple[str, str, str, str]] = []
+    subs: list[tuple[str, argparse.ArgumentParser]] = []
+    for a in parser._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            subs.extend(a.choices.items())
+            continue
+        if isinstance(a, argparse._HelpAction) or a.dest in ("json", "quiet"):
+            continue
+        if a.option_strings:
+            name = ", ".join(f"`{o}`" for o in a.option_strings)
+            if a.nargs != 0 and not isinstance(a, argparse.BooleanOptionalAction):
+                name += f" {a.metavar or a.dest.upper()}"
+        else:
+            name = f"`{a.metavar or a.dest}`"
+        if not a.option_strings:
+            default = "" if a.nargs in ("?", "*") else "required"
+        elif a.required:
+            default = "required"
+        elif a.default is None or a.default is False or a.default is argparse.SUPPRESS:
+            default = ""
+        else:
+            d = a.default
+            d = ",".join(map(str, d)) if isinstance(d, (list, tuple)) else d
+            default = f"`{d}`"
+        if isinstance(a.metavar, tuple):
+            name = name.replace(str(a.metavar), " ".join(a.metavar))
+        text = (a.help or "").replace("%(default)s", str(a.default)).replace("|", "\\|")
+        if a.choices and not isinstance(a, argparse._SubParsersAction) and "choose" not in text:
+            text += f" (choices: {', '.join(map(str, a.choices))})"
+        rows.append((prog, name.replace("|", "\\|"), default, " ".join(text.split())))
+    for sub_name, sp in subs:
+        rows.extend(_flag_rows(f"{prog} {sub_name}", sp))
+    return rows
+
+
+def flag_table() -> str:
+    """docs/cli.md: every command's flags in one table, made from the parsers themselves, so
+    the document cannot drift from the code (tests/test_cli_errors.py compares them). Regenerate
+    with ``python -m signvla.cli --flag-table > docs/cli.md``."""
+    lines = [
+        "# Command-line flags",
+        "",
+        "Generated from the argparse parsers by `signvla.cli.flag_table()` (regenerate with",
+        "`python -m signvla.cli --flag-table > docs/cli.md`; a test checks that it is current).",
+        "",
+        "Every command also takes `--json` (one JSON object on stdout; every failure is",
+        '`{"ok": false, "error": ...}` and a non-zero exit) and `-q`/`--quiet`.',
+        "",
+        "What the flags mean in every command that has them:",
+        "",
+        "- `--checkpoint`: a recognizer checkpoint file or an embedded name; the default is",
+        "  `signs` everywhere (the live model: command signs + A-Z + IDLE).",
+        "- `--out`: a **folder** for commands that write several files (demo, extract, sim eval,",
+        "  sim collect, evaluate-e2e, dataset, synth, ablate, train-policy) and a **file** for",
+        "  commands that write one (train: the .pt checkpoint; stream and run: the MP4; sim",
+        "  render: the PNG). A file flag given a folder, or a folder flag given a file, is",
+        "  refused with a message that says which one it wants.",
+        "- `--tasks`: comma-separated task ids and ranges (`0,2,5-7`); default all tasks.",
+        "- `--token`: the shared secret of a server (`serve`, `serve-policy`; `--api-token` is",
+        "  kept as an alias).",
+        "- `--policy`: a policy name (`signvla sim eval --help` lists them).",
+        "",
+        "| command | flag | default | meaning |",
+        "|---|---|---|---|",
+    ]
+    for name in COMMANDS:
+        try:
+            parser = command_parser(name)
+        except (ImportError, AttributeError) as exc:  # a missing extra: say so, do not fail
+            lines.append(f"| {name} | | | (not available here: {exc}) |")
+            continue
+        for prog, flag, default, text in _flag_rows(name, parser):
+            lines.append(f"| {prog} | {flag} | {default} | {text} |")
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":

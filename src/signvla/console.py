@@ -35,13 +35,38 @@ def warn(*parts: Any) -> None:
     print("warning:", *parts, file=sys.stderr, flush=True)
 
 
+def _bars_disabled(quiet: bool = False) -> bool | None:
+    """tqdm's ``disable``: True when quiet or SIGNVLA_NO_PROGRESS=1, else None, which makes
+    tqdm hide the bar itself when stderr is not a terminal (a log file, a pipe), as the module
+    docstring promises; a bar's carriage returns would only litter such a log."""
+    off = quiet or _quiet or os.environ.get("SIGNVLA_NO_PROGRESS") == "1"
+    return True if off else None
+
+
 def progress(it: Iterable[T], total: int | None = None, desc: str = "", **kw: Any) -> Iterator[T]:
     """A tqdm progress bar on stderr, off when quiet, or when SIGNVLA_NO_PROGRESS=1."""
     from tqdm.auto import tqdm
 
-    disable = _quiet or os.environ.get("SIGNVLA_NO_PROGRESS") == "1"
-    return iter(tqdm(it, total=total, desc=desc, file=sys.stderr, disable=disable,
+    return iter(tqdm(it, total=total, desc=desc, file=sys.stderr, disable=_bars_disabled(),
                      dynamic_ncols=True, leave=False, **kw))
+
+
+def progress_bar(total: int | None, desc: str = "", quiet: bool = False, **kw: Any):
+    """A manually updated tqdm bar on stderr (``bar.update(n)``, ``bar.close()``), for work that
+    finishes out of order (worker pools); off when quiet or when SIGNVLA_NO_PROGRESS=1."""
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, file=sys.stderr, disable=_bars_disabled(quiet),
+                dynamic_ncols=True, leave=False, **kw)
+
+
+def bar_factory(desc: str, quiet: bool = False):
+    """``make(total) -> bar``: what long jobs take as their ``progress`` argument, so the caller
+    decides whether and how progress is shown while the job decides the total."""
+    def make(total: int):
+        return progress_bar(total, desc=desc, quiet=quiet)
+
+    return make
 
 
 def _default(o: Any) -> Any:

@@ -213,8 +213,8 @@ def check_checkpoints() -> Check:
     missing = [f for f in files if f not in have]
     if not have:
         return Check("embedded checkpoints", False, f"none of {', '.join(files)} in {d}",
-                     "create them with scripts/train_embedded.sh (trains on the synthetic "
-                     "signer); the demo needs them")
+                     "create them with signvla recipe commands / alphabet / signs (trains on "
+                     "the synthetic signer); the demo needs them")
     name = next(k for k, v in EMBEDDED.items() if v == have[0])
     try:
         from signvla.sources import quiet_stderr
@@ -224,12 +224,91 @@ def check_checkpoints() -> Check:
         loaded = f"; '{name}' loads ({len(rec.vocab)} classes)"
     except Exception as exc:
         return Check("embedded checkpoints", False, f"{have[0]} does not load: {exc}",
-                     "recreate it with scripts/train_embedded.sh")
+                     "recreate it with signvla recipe NAME (commands, alphabet, signs)")
     detail = f"{', '.join(have)} in {d}{loaded}"
     if missing:
         return Check("embedded checkpoints", False, detail + f"; missing {', '.join(missing)}",
-                     "create the missing ones with scripts/train_embedded.sh")
+                     "create the missing ones with signvla recipe NAME (commands, alphabet, signs)")
     return Check("embedded checkpoints", True, detail)
+
+
+_LIBERO_BUILD_SNIPPET = """
+import time
+t = time.perf_counter()
+from signvla.sim.libero import LiberoConfig, LiberoEnv
+env = LiberoEnv("libero_object", 0, LiberoConfig(render=False))
+env.reset(0)
+env.step([0, 0, 0, 0, 0, 0, -1.0])
+print(f"libero_object/0 ({len(env.flat_state())}-d state) built, reset and stepped in "
+      f"{time.perf_counter() - t:.1f} s")
+env.close()
+"""
+
+
+def check_libero(build: bool = True) -> list[Check]:
+    """Real LIBERO, part by part: packages and versions, config inside the venv, the asset
+    link, the compatibility shims, and (in a subprocess, like the render check) one env."""
+    from signvla.sim.libero import compat
+
+    fix_install = f"pip install 'signvla[libero]' ({FIX_SETUP})"
+    vers = compat.versions()
+    want = {compat.LIBERO_DIST: compat.LIBERO_VERSION,
+            **{d: compat.ASSET_VERSION for d in compat.ASSET_DISTS}}
+    missing = [d for d, v in vers.items() if v is None]
+    off = [f"{d} {vers[d]} (want {v})" for d, v in want.items() if vers[d] not in (None, v)]
+    detail = f"{compat.LIBERO_DIST} {vers[compat.LIBERO_DIST]}, assets " + \
+        ", ".join(str(vers[d]) for d in compat.ASSET_DISTS)
+    if missing:
+        return [Check("libero packages", False, f"not installed: {', '.join(missing)}",
+                      fix_install + "; without it only the project's own suites run")]
+    out = [Check("libero packages", not off, detail + (f"; other versions: {'; '.join(off)}"
+                                                       if off else ""),
+                 "" if not off else fix_install + " (the pinned versions are the tested ones)")]
+    target, source = compat.assets_dir(), compat.asset_source_dir()
+    linked = compat.assets_present(target)
+    how = (f"{target} -> {target.resolve()}" if target is not None and target.is_symlink()
+           else str(target))
+    out.append(Check("libero assets", linked, how if linked else f"{how}: no scenes there",
+                     "" if linked else f"{sys.executable} -m signvla.sim.libero.install (links "
+                                       f"{source} there)"))
+    cfg = compat.config_dir() / "config.yaml"
+    home = Path.home() / ".libero"
+    out.append(Check("libero config", True,
+                     f"{cfg} ({'present' if cfg.is_file() else 'written on first use'}); "
+                     f"LIBERO_CONFIG_PATH {'set by the user' if os.environ.get('LIBERO_CONFIG_PATH') else 'defaults into the venv'}"
+                     + (f"; note: {home} exists (from another LIBERO install, unused)"
+                        if home.exists() else "")))
+    t0 = time.perf_counter()
+    try:
+        compat.import_libero()
+    except Exception as exc:
+        out.append(Check("libero import", False, str(exc), fix_install, False,
+                         time.perf_counter() - t0))
+        return out
+    shims = "; ".join(f"{k}: {v}" for k, v in compat.APPLIED.items()) or \
+        "none needed (upstream fixed them: the shims in signvla/sim/libero/compat.py can go)"
+    out.append(Check("libero import + shims", True, f"applied: {shims}", "", False,
+                     time.perf_counter() - t0))
+    if not build or not linked:
+        return out
+    env = dict(os.environ)
+    env.setdefault("MUJOCO_GL", "egl")
+    env.setdefault("PYOPENGL_PLATFORM", env["MUJOCO_GL"])
+    t0 = time.perf_counter()
+    try:
+        r = subprocess.run([sys.executable, "-c", _LIBERO_BUILD_SNIPPET], env=env,
+                           capture_output=True, text=True, timeout=300)
+        ok = r.returncode == 0
+        lines = (r.stdout.strip() or r.stderr.strip()).splitlines()
+        detail = lines[-1] if lines else f"exit {r.returncode}"
+    except subprocess.TimeoutExpired:
+        ok, detail = False, "building libero_object/0 timed out after 300 s"
+    out.append(Check("libero env builds", ok, detail,
+                     "" if ok else "see the error above; reinstall with "
+                                   "pip install --force-reinstall 'signvla[libero]' and run "
+                                   f"{sys.executable} -m signvla.sim.libero.install",
+                     False, time.perf_counter() - t0))
+    return out
 
 
 CHECKS: dict[str, Callable[[], Check | list[Check]]] = {
@@ -240,6 +319,7 @@ CHECKS: dict[str, Callable[[], Check | list[Check]]] = {
     "torch": lambda: _import_check("torch", "torch", "torch", "torch"),
     "mujoco": check_mujoco,
     "robosuite": lambda: _import_check("robosuite", "robosuite", "robosuite", "sim"),
+    "libero": check_libero,
     "pyarrow": lambda: _import_check("pyarrow (GISLR parquet)", "pyarrow", "pyarrow", "sim"),
     "zmq": lambda: _import_check("pyzmq (GR00T protocol)", "zmq", "pyzmq", "remote"),
     "websockets": lambda: _import_check("websockets (openpi protocol, web app)", "websockets",

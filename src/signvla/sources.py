@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import contextlib
 import os
-import queue
 import re
 import sys
 import threading
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -28,6 +28,7 @@ import numpy as np
 
 from signvla._optional import require
 from signvla.errors import InputError
+from signvla.files import atomic_path
 
 VIDEO_EXTENSIONS = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv")
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".webp", ".tif", ".tiff")
@@ -71,6 +72,9 @@ def _flush_c_stdio() -> None:
         pass
 
 
+_QUIET_LOCK = threading.RLock()
+
+
 @contextlib.contextmanager
 def quiet_stderr(disabled: bool = False) -> Iterator[None]:
     """Send file descriptor 2 to /dev/null for the block.
@@ -81,23 +85,26 @@ def quiet_stderr(disabled: bool = False) -> Iterator[None]:
     if disabled:
         yield
         return
-    try:
-        sys.stderr.flush()
-        saved = os.dup(2)
-    except (OSError, ValueError):  # no real fd 2 (some embedded interpreters)
-        yield
-        return
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 2)
-        yield
-    finally:
-        with contextlib.suppress(Exception):
+    # one block at a time across threads (a decode thread reads frames quietly while the main
+    # thread starts a graph quietly): interleaved save/restore would leave fd 2 on /dev/null
+    with _QUIET_LOCK:
+        try:
             sys.stderr.flush()
-        _flush_c_stdio()  # C-level buffered writes must land in /dev/null, not after restore
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(devnull)
+            saved = os.dup(2)
+        except (OSError, ValueError):  # no real fd 2 (some embedded interpreters)
+            yield
+            return
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(devnull, 2)
+            yield
+        finally:
+            with contextlib.suppress(Exception):
+                sys.stderr.flush()
+            _flush_c_stdio()  # C-level buffered writes must land in /dev/null, not after restore
+            os.dup2(saved, 2)
+            os.close(saved)
+            os.close(devnull)
 
 
 def _natural_key(name: str) -> list:
@@ -128,6 +135,13 @@ class VideoFileSource:
             raise InputError(f"not a video file: {self.path} (a folder? pass it as an image folder)")
         if self.path.stat().st_size == 0:
             raise InputError(f"video file is empty (0 bytes): {self.path}")
+        # FFmpeg's decoder errors on a damaged stream ("header damaged", "error while decoding
+        # MB ...") come from its decoder threads, also after a read returned, so fd 2 cannot
+        # catch them: FFmpeg's own log level does (read by OpenCV when its backend starts). The
+        # extraction summary names partly decodable files instead. SIGNVLA_DECODER_LOGS=1
+        # shows them.
+        if os.environ.get("SIGNVLA_DECODER_LOGS") != "1":
+            os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
         with quiet_stderr():  # FFmpeg's "moov atom not found" etc.: our message says it
             self._cap = cv2.VideoCapture(str(self.path))
             opened = self._cap.isOpened()
@@ -301,22 +315,134 @@ def write_video(path: str | os.PathLike, frames: Sequence[np.ndarray] | np.ndarr
         raise InputError(f"{path}: no frames to write")
     first = _check_rgb(np.asarray(frames[0]), str(path))
     h, w = first.shape[:2]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix or '.mp4'}")
-    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
-    if not writer.isOpened():
-        raise InputError(f"cannot write video {path} (OpenCV has no mp4v encoder?)")
-    try:
-        for i, f in enumerate(frames):
-            img = _check_rgb(np.asarray(f), f"{path} frame {i}")
-            if img.shape[:2] != (h, w):
-                raise InputError(f"{path}: frame {i} is {img.shape[1]}x{img.shape[0]}, "
-                                 f"not {w}x{h}")
-            writer.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
-    finally:
-        writer.release()
-    os.replace(tmp, path)
+    with atomic_path(path, suffix=path.suffix or ".mp4") as tmp:
+        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
+        if not writer.isOpened():
+            raise InputError(f"cannot write video {path} (OpenCV has no mp4v encoder?)")
+        try:
+            for i, f in enumerate(frames):
+                img = _check_rgb(np.asarray(f), f"{path} frame {i}")
+                if img.shape[:2] != (h, w):
+                    raise InputError(f"{path}: frame {i} is {img.shape[1]}x{img.shape[0]}, "
+                                     f"not {w}x{h}")
+                writer.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+        finally:
+            writer.release()
     return path
+
+
+class BackgroundIterator:
+    """Iterate ``items`` on a background thread, through a bounded queue of ``depth`` items.
+
+    Why a thread: OpenCV's decoder and MediaPipe's graph release the GIL in their native code,
+    so a stage on its own thread overlaps the caller's work on the previous item (the machine's
+    second core does it). ``fn`` (optional) maps each item on that thread, so a whole stage (read
+    and decode a frame, extract its landmarks) runs there.
+
+    Backpressure when the caller falls behind: by default the thread waits for room (lossless,
+    so the caller sees exactly what a plain loop would: files, offline runs). With
+    ``drop_oldest`` the oldest waiting item is discarded instead and counted in :attr:`dropped`
+    (live cameras: the freshest frame matters, a stale one is worthless); the last item of the
+    stream is never dropped.
+
+    An exception on the thread (a corrupt frame, a crashed extractor, an upstream stage's own
+    error) is raised in the caller at its place in the order, after every item before it, with
+    a note naming the thread and the item. :meth:`close` (or leaving the ``with`` block, or the
+    stream ending) stops the thread and, when ``items`` is itself a BackgroundIterator, the
+    stages upstream; nothing is left running."""
+
+    def __init__(self, items: Iterable, depth: int = 4, fn: Callable | None = None,
+                 drop_oldest: bool = False, name: str = "background") -> None:
+        if not isinstance(depth, int) or isinstance(depth, bool) or depth < 1:
+            raise ValueError(f"BackgroundIterator depth must be an integer >= 1, got {depth!r}")
+        self.name = name
+        self.depth = depth
+        self.drop_oldest = bool(drop_oldest)
+        self.dropped = 0  # items discarded because the caller fell behind (drop_oldest only)
+        self.produced = 0  # items the thread has put into the queue (dropped ones included)
+        self._items = items
+        self._fn = fn
+        self._buf: deque = deque()
+        self._cv = threading.Condition()
+        self._closed = False
+        self._finished = False
+        self._thread = threading.Thread(target=self._work, name=name, daemon=True)
+        self._thread.start()
+
+    # -- the thread
+    def _put(self, item, end: bool = False) -> bool:
+        """Queue ``item``; False once closed. The end marker (stream end or error) never waits
+        and never displaces a frame: it goes in past the bound."""
+        with self._cv:
+            while not end and len(self._buf) >= self.depth and not self._closed:
+                if self.drop_oldest:
+                    self._buf.popleft()
+                    self.dropped += 1
+                    break
+                self._cv.wait(0.1)
+            if self._closed:
+                return False
+            self._buf.append(item)
+            if not end:
+                self.produced += 1
+            self._cv.notify_all()
+            return True
+
+    def _work(self) -> None:
+        k = 0
+        try:
+            for x in self._items:
+                if self._closed:
+                    return
+                if not self._put(self._fn(x) if self._fn is not None else x):
+                    return
+                k += 1
+        except BaseException as exc:  # handed to the caller, which re-raises it
+            exc.add_note(f"(raised on the {self.name!r} thread at item {k})")
+            self._put(_ReaderError(exc), end=True)
+            return
+        self._put(_END, end=True)
+
+    # -- the caller
+    def __iter__(self) -> BackgroundIterator:
+        return self
+
+    def __next__(self):
+        with self._cv:
+            while not self._buf:
+                if self._closed or self._finished:
+                    raise StopIteration
+                if not self._thread.is_alive() and not self._buf:
+                    self._finished = True
+                    raise RuntimeError(f"the {self.name!r} thread ended without a result")
+                self._cv.wait(0.1)
+            item = self._buf.popleft()
+            self._cv.notify_all()
+        if item is _END:
+            self._finished = True
+            raise StopIteration
+        if isinstance(item, _ReaderError):
+            self._finished = True
+            raise item.exc
+        return item
+
+    def close(self) -> None:
+        """Stop the thread (and the stages upstream) and wait for it; safe to call twice."""
+        with self._cv:
+            self._closed = True
+            self._buf.clear()
+            self._cv.notify_all()
+        up = self._items
+        if isinstance(up, BackgroundIterator):
+            up.close()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout=5)
+
+    def __enter__(self) -> BackgroundIterator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def prefetch(frames: Iterable[Frame], depth: int = 4) -> Iterator[Frame]:
@@ -325,51 +451,20 @@ def prefetch(frames: Iterable[Frame], depth: int = 4) -> Iterator[Frame]:
     OpenCV releases the GIL while it decodes, so the next frames are read while MediaPipe works
     on this one. At most ``depth`` frames wait in memory. An error in the reader (a corrupt
     frame, an unreadable image) is raised here, in the caller, in order; closing this iterator
-    early stops the reader."""
+    early stops the reader (see :class:`BackgroundIterator`)."""
     if depth < 1:
         yield from frames
         return
-    q: queue.Queue = queue.Queue(maxsize=depth)
-    stop = threading.Event()
-    done = object()
-
-    def put(item) -> bool:
-        while not stop.is_set():
-            try:
-                q.put(item, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
-
-    def reader() -> None:
-        try:
-            for f in frames:
-                if not put(f):
-                    return
-        except BaseException as exc:  # handed to the consumer, which re-raises it
-            put(_ReaderError(exc))
-            return
-        put(done)
-
-    t = threading.Thread(target=reader, name="frame-prefetch", daemon=True)
-    t.start()
-    try:
-        while True:
-            item = q.get()
-            if item is done:
-                return
-            if isinstance(item, _ReaderError):
-                raise item.exc
-            yield item
-    finally:
-        stop.set()
-        t.join(timeout=5)
+    with BackgroundIterator(frames, depth, name="frame-prefetch") as it:
+        yield from it
 
 
 class _ReaderError:
     def __init__(self, exc: BaseException) -> None:
         self.exc = exc
+
+
+_END = object()  # the stream ended
 
 
 _WEBCAM = re.compile(r"^webcam:(\d+)$")
@@ -398,6 +493,6 @@ def open_source(spec: str | os.PathLike, fps: float | None = None,
     return VideoFileSource(p, fps)
 
 
-__all__ = ["ArraySource", "Frame", "FrameSource", "ImageFolderSource", "VideoFileSource",
+__all__ = ["ArraySource", "BackgroundIterator", "Frame", "FrameSource", "ImageFolderSource", "VideoFileSource",
            "WebcamSource", "IMAGE_EXTENSIONS", "VIDEO_EXTENSIONS", "is_webcam", "open_source",
            "prefetch", "quiet_stderr", "write_video"]

@@ -1,8 +1,46 @@
-"""App commands: `signvla demo`, `signvla run`, `signvla evaluate-e2e`, `signvla serve`."""
+"""App commands: `signvla demo`, `signvla run`, `signvla evaluate-e2e`.
+
+(`signvla serve` is in :mod:`signvla.app.web.cli`, `signvla stream` in
+:mod:`signvla.app.stream_cli`.)
+"""
 
 from __future__ import annotations
 
 import argparse
+
+from signvla.recognition.predict import DEFAULT_CHECKPOINT, checkpoint_help
+
+#: the scene every command puts on the table by default: object task 6, the butter, which the
+#: demo's default command (PICK BUTTER PUT IN BASKET) names
+DEFAULT_TASK = 6
+
+
+def policy_help() -> str:
+    from signvla.rollout.policies import policy_help as help_text
+
+    return help_text()
+
+
+def suite_help() -> str:
+    from signvla.app.checks import scene_suites
+
+    return "suite whose scene is on the table: " + ", ".join(scene_suites())
+
+
+def resolve_demo_suite(suite: str) -> str:
+    """``auto``: real LIBERO-Object, the paper's benchmark, where LIBERO is installed (the set-up
+    installs it); else the project's tabletop ``object`` suite, saying why."""
+    if suite != "auto":
+        return suite
+    from signvla.sim.libero import INSTALL_HELP, libero_available
+
+    if libero_available():
+        return "libero_object"
+    from signvla.console import warn
+
+    warn(f"real LIBERO is not available, so the demo runs in the project's tabletop 'object' "
+         f"suite ({INSTALL_HELP})")
+    return "object"
 
 
 def add_demo_args(p: argparse.ArgumentParser) -> None:
@@ -10,34 +48,37 @@ def add_demo_args(p: argparse.ArgumentParser) -> None:
                    help="glosses the synthetic signer signs (default: PICK BUTTER PUT IN BASKET)")
     p.add_argument("--confirm-sign", default="YES",
                    help="confirmation sign appended to the command ('' = execute without YES)")
-    p.add_argument("--suite", default="object", help="tabletop suite: object or goal")
+    p.add_argument("--suite", default="auto",
+                   help="auto (real LIBERO-Object where installed, else the tabletop 'object' "
+                        "suite) or a " + suite_help())
     p.add_argument("--task", type=int, default=None,
                    help="task id of the scene (default: the task the command names)")
-    p.add_argument("--policy", default="scripted",
-                   help="policy name: scripted, local:PATH, gr00t://HOST:PORT, openpi://..., "
-                        "openvla://...")
-    p.add_argument("--checkpoint", default="signs",
-                   help="recognizer: embedded name (signs = live model, commands, alphabet) or a path")
+    p.add_argument("--policy", default="scripted", help=policy_help())
+    p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help=checkpoint_help())
     p.add_argument("--source", default="synthetic",
                    help="'synthetic' (rendered signer) or a video file / image folder")
     p.add_argument("--signer", type=int, default=100, help="synthetic signer id (>= 100: never seen in training)")
     p.add_argument("--seed", type=int, default=0, help="synthetic signer seed")
     p.add_argument("--init-state", type=int, default=0, help="fixed initial state of the task")
-    p.add_argument("--out", default="runs/demo", help="output folder (video, report, frames)")
+    p.add_argument("--out", default="runs/demo", metavar="DIR",
+                   help="output folder: demo.mp4, signer.mp4, report.md/json, frame_*.png")
     p.add_argument("--view-size", type=int, default=256, help="robot camera size in the video")
     p.add_argument("--max-steps", type=int, default=None,
                    help="control steps per instruction (default: the suite's LIBERO maximum)")
 
 
 def cmd_demo(args: argparse.Namespace) -> dict:
+    from signvla.app.checks import check_dir_out
     from signvla.app.demo import DemoConfig, run_demo
     from signvla.console import info
 
-    cfg = DemoConfig(command=args.command, confirm_sign=args.confirm_sign, suite=args.suite,
+    check_dir_out("--out", args.out, "demo.mp4")
+    cfg = DemoConfig(command=args.command, confirm_sign=args.confirm_sign,
+                     suite=resolve_demo_suite(args.suite),
                      task_id=args.task, policy=args.policy, checkpoint=args.checkpoint,
                      source=args.source, signer=args.signer, seed=args.seed,
                      init_state=args.init_state, out=args.out, view_size=args.view_size,
-                     max_steps=args.max_steps)
+                     max_steps=args.max_steps, quiet=args.quiet)
     r = run_demo(cfg)
     info(f"recognised: {' '.join(r['recognized_glosses']) or '(none)'}")
     info(f"instruction: {r['instruction']!r} (correct: {r['instruction_correct']})")
@@ -53,50 +94,57 @@ def cmd_demo(args: argparse.Namespace) -> dict:
 
 def add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--source", default="webcam:0", help="webcam:N, a video file or an image folder")
-    p.add_argument("--policy", default="scripted", help="policy name (see signvla demo --help)")
-    p.add_argument("--suite", default="object", help="tabletop suite")
-    p.add_argument("--task", type=int, default=0, help="scene (task) loaded on the table")
-    p.add_argument("--checkpoint", default="signs", help="recognizer checkpoint or embedded name")
+    p.add_argument("--policy", default="scripted", help=policy_help())
+    p.add_argument("--suite", default="object", help=suite_help())
+    p.add_argument("--task", type=int, default=DEFAULT_TASK,
+                   help=f"task of the suite whose scene is on the table (default {DEFAULT_TASK})")
+    p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help=checkpoint_help())
     p.add_argument("--confirm", choices=("yes", "none"), default="yes",
                    help="'yes': commands wait for the YES sign")
     p.add_argument("--mirrored", action="store_true", help="frames are selfie-mirrored")
     p.add_argument("--headless", action="store_true", help="no window; write --out instead")
-    p.add_argument("--out", default=None, help="write the side-by-side MP4 here")
+    p.add_argument("--out", default=None, metavar="FILE",
+                   help="write the side-by-side MP4 to this file (.mp4)")
     p.add_argument("--realtime", action="store_true",
                    help="threads and wall clock (default for webcams); else lockstep with the video")
     p.add_argument("--max-seconds", type=float, default=None, help="stop after this long")
 
 
 def cmd_run(args: argparse.Namespace) -> dict:
+    from signvla.app.checks import check_app_names, check_file_out
     from signvla.app.live import run_live
 
+    check_file_out("--out", args.out, (".mp4",))
+    check_app_names(suite=args.suite, task=args.task, policy=args.policy,
+                    checkpoint=args.checkpoint, source=args.source)
     return run_live(args)
 
 
 def add_evaluate_e2e_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--suite", default="object", help="tabletop suite")
+    from signvla.sim.cli import csv_ints
+
+    p.add_argument("--suite", default="object", help=suite_help())
     p.add_argument("--episodes", type=int, default=2, help="episodes per task")
-    p.add_argument("--tasks", default=None, help="comma-separated task ids (default: all)")
-    p.add_argument("--policy", default="scripted", help="policy name")
-    p.add_argument("--checkpoint", default="signs", help="recognizer checkpoint or embedded name")
-    p.add_argument("--out", default="runs/e2e", help="output folder")
+    p.add_argument("--tasks", type=csv_ints, default=None,
+                   help="task ids and ranges, e.g. 0,2,5-7 (default: every signable task)")
+    p.add_argument("--policy", default="scripted", help=policy_help())
+    p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help=checkpoint_help())
+    p.add_argument("--out", default="runs/e2e", metavar="DIR",
+                   help="output folder: e2e.json, e2e.md, one folder per episode")
     p.add_argument("--signer-base", type=int, default=100,
                    help="synthetic signers are drawn from this id upward (held out from training)")
 
 
 def cmd_evaluate_e2e(args: argparse.Namespace) -> dict:
+    from signvla.app.checks import check_app_names, check_dir_out
     from signvla.app.e2e import evaluate_e2e
 
+    check_dir_out("--out", args.out, "e2e.json")
+    check_app_names(suite=args.suite, tasks=args.tasks, policy=args.policy,
+                    checkpoint=args.checkpoint)
+    if args.episodes < 1:
+        from signvla.errors import InputError
+
+        raise InputError(f"--episodes must be >= 1, got {args.episodes}")
     return evaluate_e2e(args)
 
-
-def add_serve_args(p: argparse.ArgumentParser) -> None:
-    from signvla.app.web import add_serve_args as _add
-
-    _add(p)
-
-
-def cmd_serve(args: argparse.Namespace) -> dict | None:
-    from signvla.app.web import cmd_serve as _cmd
-
-    return _cmd(args)

@@ -16,8 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from signvla.console import info, progress
+from signvla.console import bar_factory, info, progress_bar
 from signvla.errors import InputError
+from signvla.files import atomic_path, atomic_write_text
+from signvla.recognition.predict import DEFAULT_CHECKPOINT
 
 
 @dataclass(frozen=True)
@@ -29,7 +31,7 @@ class DemoConfig:
     suite: str = "object"  # tabletop suite (object, goal)
     task_id: int | None = None  # scene task; None = the task the command names
     policy: str = "scripted"  # any policy name (scripted, local:PATH, gr00t://HOST:PORT, ...)
-    checkpoint: str = "signs"  # recognizer: embedded name or checkpoint path (live model)
+    checkpoint: str = DEFAULT_CHECKPOINT  # recognizer: embedded name or checkpoint path
     source: str = "synthetic"  # "synthetic" (rendered signer) or a video file / folder / webcam:N
     signer: int = 100  # synthetic signer id (>= 100: never seen in training)
     seed: int = 0  # synthetic signer seed
@@ -39,6 +41,10 @@ class DemoConfig:
     preset: str = "live"  # stability buffer preset (the paper's buffer + a same-gloss repeat gap)
     max_steps: int | None = None  # control steps per instruction (None: suite's LIBERO max)
     record_video: bool = True  # write the side-by-side MP4 (False: faster, for evaluations)
+    quiet: bool = False  # no progress bars (the CLI's --quiet)
+    # MediaPipe reads the next frames on its own thread while the rest of the sign side and the
+    # robot run (lossless: the same result as False, only sooner); False: one thread.
+    pipelined: bool = True
 
     def __post_init__(self) -> None:
         if not self.command.strip():
@@ -49,11 +55,35 @@ class DemoConfig:
             raise ValueError(f"DemoConfig.view_size must be in 64..1024, got {self.view_size!r}")
 
 
+#: seconds the final frame (SUCCESS or the failure) stays on screen at the end of the video
+HOLD_RESULT_S = 2.0
+
+
+def fit_text(img: np.ndarray, text: str, org: tuple[int, int], scale: float,
+             col=(255, 255, 255), thick: int = 1, right: int | None = None) -> None:
+    """``put_text``, shrunk until it ends before ``right`` (default: the image's right edge
+    less a margin), so no line of the video runs off its panel."""
+    cv2 = __import__("cv2")
+    from signvla.stream.overlay import put_text
+
+    limit = (img.shape[1] if right is None else right) - org[0] - 8
+    while scale > 0.3:
+        (w, _), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
+        if w <= limit:
+            break
+        scale *= 0.92
+    put_text(img, text, org, scale, col, thick)
+
+
 class Compositor:
-    """Side-by-side frames: the annotated signer | the robot's agent-view camera."""
+    """Side-by-side frames: the annotated signer | the robot's agent-view camera.
+
+    Layout of the signer half, so nothing overlaps: the top-3 probabilities (top left), the
+    SYNTHETIC label (top right), "signing finished" in the middle, then from the bottom up the
+    current instruction or a pending command, the "sign YES / NO" prompt, the committed signs."""
 
     def __init__(self, writer, env, pipeline, policy_name: str, task_text: str,
-                 view_size: int, synthetic: bool) -> None:
+                 view_size: int, synthetic: bool, control_hz: float = 20.0) -> None:
         self.writer = writer
         self.env = env
         self.pipeline = pipeline
@@ -61,9 +91,11 @@ class Compositor:
         self.task_text = task_text
         self.view_size = view_size
         self.synthetic = synthetic
+        self.control_hz = control_hz
         self.signer: np.ndarray | None = None
         self.signing_done = False
         self.instruction = ""
+        self.pending = ""
         self.status = ""
         self.snapshots: dict[str, np.ndarray] = {}
 
@@ -74,48 +106,93 @@ class Compositor:
         for ev in out.events:
             d = event_to_dict(ev)
             if d["event"] == "InstructionConfirmed":
-                self.instruction, self.status = d["instruction"], ""
+                self.instruction, self.pending, self.status = d["instruction"], "", ""
             elif d["event"] == "CommandPending":
-                self.status = f"pending: {d['instruction']}  -- sign YES / NO"
+                self.pending, self.status = d["instruction"], ""
             elif d["event"] == "Stop":
-                self.instruction, self.status = "", "STOP"
+                self.instruction, self.pending, self.status = "", "", "STOP"
+            elif d["event"] in ("Discarded", "Expired"):
+                self.pending = ""
             elif d["event"] == "Rejected":
                 self.status = f"rejected: {d.get('reason', '')}"
         img = frame.image.copy()
+        h, w = img.shape[:2]
         draw_hands(img, out.hands.landmarks, out.hands.present)
-        draw_panel(img, self.pipeline.top(3), [c.gloss for c in self.pipeline.commits], self.status,
-                   f"instruction: {self.instruction}" if self.instruction else "")
+        draw_panel(img, self.pipeline.top(3), [c.gloss for c in self.pipeline.commits])
+        scale = max(0.45, w / 1100)
+        if self.pending:
+            fit_text(img, "pending - sign YES to run it, NO to discard:", (10, h - 70),
+                     scale, (255, 220, 120))
+            fit_text(img, self.pending, (10, h - 10), scale, (255, 220, 120))
+        elif self.instruction:
+            fit_text(img, f"instruction: {self.instruction}", (10, h - 10), scale, (120, 255, 120))
+        elif self.status:
+            fit_text(img, self.status, (10, h - 10), scale, (255, 160, 160))
         self.signer = img
+
+    def _left(self, h: int) -> np.ndarray:
+        from signvla.stream.overlay import put_text
+
+        left = (self.signer.copy() if self.signer is not None
+                else np.zeros((h, int(h * 4 / 3), 3), np.uint8))
+        w = left.shape[1]
+        if self.signing_done:
+            left = (left * 0.55).astype(np.uint8)
+            put_text(left, "signing finished", (int(w * 0.3), h // 2), 0.8, (255, 255, 255), 2)
+        put_text(left, "SYNTHETIC SIGNER" if self.synthetic else "SIGNER", (w - 170, 22), 0.55,
+                 (255, 200, 120), 1)
+        return left
 
     def on_step(self, rec, obs) -> None:
         cv2 = __import__("cv2")
-        from signvla.stream.overlay import _text
+        from signvla.policy.orientation import to_upright
+        from signvla.stream.overlay import put_text
 
-        view = self.env.render(("agentview",), self.view_size)["agentview_image"][::-1, ::-1]
+        # people see the upright view (as sim render and the web page show it), not the
+        # mirrored orientation a policy gets
+        view = to_upright(self.env.render(("agentview",), self.view_size)["agentview_image"])
         h = self.signer.shape[0] if self.signer is not None else 480
         robot = cv2.resize(np.ascontiguousarray(view), (h, h), interpolation=cv2.INTER_LINEAR)
-        left = (self.signer.copy() if self.signer is not None
-                else np.zeros((h, int(h * 4 / 3), 3), np.uint8))
-        if self.signing_done:
-            left = (left * 0.55).astype(np.uint8)
-            _text(left, "signing finished", (10, 30), 0.8, (255, 255, 255), 2)
-        _text(left, "SYNTHETIC SIGNER" if self.synthetic else "SIGNER", (10, h - 70), 0.55,
-              (255, 200, 120), 1)
+        left = self._left(h)
         mode = {"act": "acting", "stop-hold": "STOPPED (holding)", "fault-hold":
                 "POLICY FAULT (holding)", "wait": "settling", "idle": "waiting for a command"}
-        _text(robot, f"robot: {mode.get(rec.mode, rec.mode)}  step {rec.index}", (10, 24), 0.55)
-        _text(robot, f"policy: {self.policy_name}", (10, 48), 0.5)
+        put_text(robot, f"robot: {mode.get(rec.mode, rec.mode)}  step {rec.index}", (10, 24), 0.55)
+        fit_text(robot, f"policy: {self.policy_name}", (10, 48), 0.5)
         if rec.instruction:
-            _text(robot, rec.instruction, (10, h - 14), 0.5, (120, 255, 120))
+            fit_text(robot, rec.instruction, (10, h - 14), 0.5, (120, 255, 120))
         if rec.success:
-            _text(robot, "SUCCESS", (10, h - 44), 0.9, (80, 255, 80), 2)
+            put_text(robot, "SUCCESS", (10, h - 44), 0.9, (80, 255, 80), 2)
         frame = np.concatenate([left, robot], axis=1)
         self.writer.write(frame)
+        self.snapshots.setdefault("start", frame)
+        if self.pending and "pending" not in self.snapshots:
+            self.snapshots["pending"] = frame
         if rec.mode == "act" and "first_action" not in self.snapshots:
             self.snapshots["first_action"] = frame
         if rec.success and "success" not in self.snapshots:
             self.snapshots["success"] = frame
         self.snapshots["last"] = frame
+
+    def hold_result(self, success: bool, why: str = "") -> None:
+        """The last frame with the result written large, for :data:`HOLD_RESULT_S` seconds, so
+        the video does not end the instant the task succeeds (or fails)."""
+        from signvla.stream.overlay import put_text
+
+        last = self.snapshots.get("last")
+        if last is None:
+            return
+        frame = last.copy()
+        h, w = frame.shape[:2]
+        x0 = w - h  # the robot half
+        band = frame[h // 2 - 50:h // 2 + 40, x0:]
+        band[:] = (band * 0.35).astype(np.uint8)
+        text, col = ("SUCCESS", (80, 255, 80)) if success else ("NOT DONE", (255, 110, 110))
+        put_text(frame, text, (x0 + 20, h // 2 + 5), 1.6, col, 3)
+        if why:
+            fit_text(frame, why, (x0 + 20, h // 2 + 32), 0.5, (255, 255, 255))
+        for _ in range(int(round(HOLD_RESULT_S * self.control_hz))):
+            self.writer.write(frame)
+        self.snapshots["result_held"] = frame
 
 
 def _frames_for(cfg: DemoConfig, out: Path):
@@ -126,9 +203,10 @@ def _frames_for(cfg: DemoConfig, out: Path):
         from signvla.data.synth import generate_stream, write_mp4
 
         text = f"{cfg.command} {cfg.confirm_sign}".strip()
-        info(f"rendering the synthetic signer signing: {text}")
+        info(f"rendering the synthetic signer signing: {text} (the slowest stage)")
         t0 = time.perf_counter()
-        stream = generate_stream(text, signer=cfg.signer, seed=cfg.seed, render=True)
+        stream = generate_stream(text, signer=cfg.signer, seed=cfg.seed, render=True,
+                                 progress=bar_factory("rendering the signer", quiet=cfg.quiet))
         fps = float(stream.truth.fps)
         write_mp4(stream.frames, out / "signer.mp4", fps)
         info(f"  {len(stream.frames)} frames ({len(stream.frames) / fps:.1f} s of video) in "
@@ -143,18 +221,23 @@ def _frames_for(cfg: DemoConfig, out: Path):
 
 
 def run_demo(cfg: DemoConfig) -> dict[str, Any]:
+    from signvla.app.checks import check_app_names
+    from signvla.app.pipeline import build_pipeline
     from signvla.app.runtime import InstructionSlot, RobotController, RuntimeConfig, run_lockstep
     from signvla.app.scenario import command_task
     from signvla.app.video import VideoWriter
-    from signvla.policy.registry import make_policy
-    from signvla.sim.tabletop import SimConfig, make_env
-    from signvla.stream.cli import build_pipeline
+    from signvla.rollout.policies import make_policy
+    from signvla.sim.envs import make_env
+    from signvla.sim.tabletop import SimConfig
 
     t_start = time.perf_counter()
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
+    # every name first: rendering the signer takes a minute, a typo must not wait for it
+    check_app_names(suite=cfg.suite, task=cfg.task_id, policy=cfg.policy,
+                    checkpoint=cfg.checkpoint, source=cfg.source, synthetic_ok=True)
     glosses = cfg.command.upper().split()
     task_id = cfg.task_id if cfg.task_id is not None else command_task(cfg.suite, glosses)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
     frames, fps, size, truth = _frames_for(cfg, out)
     if not frames:
         raise InputError(f"source {cfg.source!r} gave no frames")
@@ -170,17 +253,25 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
     rcfg = RuntimeConfig(view_size=cfg.view_size, max_steps=cfg.max_steps)
     writer = VideoWriter(out / "demo.mp4", fps=rcfg.control_hz) if cfg.record_video else None
     comp = Compositor(writer, env, pipeline, cfg.policy, env.task.instruction, cfg.view_size,
-                      cfg.source == "synthetic")
+                      cfg.source == "synthetic", control_hz=rcfg.control_hz)
     controller = RobotController(env, policy, slot, rcfg,
                                  on_step=comp.on_step if writer is not None else None)
-    bar = progress(range(len(frames)), total=len(frames), desc="signing")
+    bar = progress_bar(len(frames), desc="signing -> robot", quiet=cfg.quiet)
     try:
         result = run_lockstep(frames, pipeline, controller, fps, cfg.init_state,
                               on_frame=comp.on_frame if writer is not None else None,
-                              progress=lambda n: next(bar, None),
-                              on_signing_done=lambda: setattr(comp, "signing_done", True))
+                              progress=bar.update,
+                              on_signing_done=lambda: setattr(comp, "signing_done", True),
+                              pipelined=cfg.pipelined)
+        bar.close()  # before any summary line: nothing is printed onto the bar's line
+        if writer is not None:
+            why = "" if result.success else (
+                "no instruction was confirmed" if not result.instructions
+                else "the task was not done within the step budget")
+            comp.hold_result(result.success, why)
         video = writer.close() if writer is not None else None
     except BaseException:
+        bar.close()
         if writer is not None:
             writer.abort()
         raise
@@ -192,7 +283,8 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
     cv2 = __import__("cv2")
     for name, img in comp.snapshots.items():
         p = out / f"frame_{name}.png"
-        cv2.imwrite(str(p), img[:, :, ::-1])
+        with atomic_path(p) as tmp:
+            cv2.imwrite(str(tmp), img[:, :, ::-1])
         snaps[name] = str(p)
     wall = time.perf_counter() - t_start
     instr = [i["instruction"] for i in result.instructions]
@@ -210,18 +302,33 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
         "success": result.success,
         "success_step": result.success_step,
         "control_steps": result.control_steps,
+        "control_hz": rcfg.control_hz,
+        "wait_steps": rcfg.wait_steps,
         "frames": result.frames,
         "policy_faults": result.faults[:20],
         "latency": result.latency,
         "timing_ms": result.timing,
         "video": str(video) if video else None,
+        "video_frames": writer.frames if writer is not None else 0,
+        "video_hold_s": HOLD_RESULT_S if writer is not None else 0.0,
         "signer_video": str(out / "signer.mp4") if cfg.source == "synthetic" else None,
         "snapshots": snaps,
         "wall_s": wall,
     }
-    (out / "report.json").write_text(json.dumps(report, indent=2, default=str))
-    (out / "report.md").write_text(markdown_report(report))
+    atomic_write_text(out / "report.json", json.dumps(report, indent=2, default=str))
+    atomic_write_text(out / "report.md", markdown_report(report))
     return report
+
+
+def _success_text(r: dict[str, Any]) -> str:
+    """Success and when, with what the step counts from (a bare "step 415" said nothing)."""
+    step = r["success_step"]
+    if not r["success"] or step is None:
+        return f"{r['success']} (not within {r['control_steps']} control steps)"
+    hz = r.get("control_hz") or 20.0
+    return (f"True at control step {step}: steps count from the robot's first control step "
+            f"(the {r.get('wait_steps', 10)} settling steps included), {hz:g} steps per "
+            f"second, so {step / hz:.1f} s into the video")
 
 
 def markdown_report(r: dict[str, Any]) -> str:
@@ -241,7 +348,7 @@ def markdown_report(r: dict[str, Any]) -> str:
 | recognised glosses | {' '.join(r['recognized_glosses']) or '(none)'} |
 | instruction | {r['instruction']!s} |
 | instruction correct | {r['instruction_correct']} |
-| task success | {r['success']} (step {r['success_step']}) |
+| task success | {_success_text(r)} |
 | policy | {r['config']['policy']} |
 | confirm -> first action | {lat.get('p50', 'n/a')} control steps |
 | wall time | {r['wall_s']:.1f} s |

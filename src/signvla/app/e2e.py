@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from signvla.console import info
+from signvla.files import atomic_write_text
 
 
 def evaluate_e2e(args: argparse.Namespace) -> dict[str, Any]:
@@ -19,21 +20,22 @@ def evaluate_e2e(args: argparse.Namespace) -> dict[str, Any]:
     from signvla.language.scenes import get_scene
 
     scene = get_scene(args.suite)
-    ids = ([int(x) for x in args.tasks.split(",")] if args.tasks
-           else [t.task_id for t in scene.signable_tasks])
+    ids = (list(args.tasks) if args.tasks else [t.task_id for t in scene.signable_tasks])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows, episodes = [], []
     t0 = time.perf_counter()
-    for task_id in ids:
-        glosses = task_glosses(args.suite, task_id)
+    # every task's sign sequence first: an unsignable task fails before the first episode runs
+    plans = [(task_id, task_glosses(args.suite, task_id)) for task_id in ids]
+    for task_id, glosses in plans:
         expected = [*glosses, "YES"]
         n_ok = n_rec = n_instr = 0
         for ep in range(args.episodes):
             cfg = DemoConfig(command=" ".join(glosses), suite=args.suite, task_id=task_id,
                              policy=args.policy, checkpoint=args.checkpoint,
                              signer=args.signer_base + ep, seed=ep, init_state=ep,
-                             out=str(out / f"task{task_id}" / f"ep{ep}"), record_video=False)
+                             out=str(out / f"task{task_id}" / f"ep{ep}"), record_video=False,
+                             pipelined=False)  # evaluation: the one-thread reference path
             r = run_demo(cfg)
             rec_ok = r["recognized_glosses"] == expected
             instr_ok = bool(r["instruction_correct"])
@@ -58,9 +60,9 @@ def evaluate_e2e(args: argparse.Namespace) -> dict[str, Any]:
                "recognition_exact": sum(r["recognition_exact"] for r in rows),
                "instruction_correct": sum(r["instruction_correct"] for r in rows),
                "wall_s": time.perf_counter() - t0}
-    (out / "e2e.json").write_text(json.dumps(summary, indent=2, default=str))
+    atomic_write_text(out / "e2e.json", json.dumps(summary, indent=2, default=str))
     table = table_iii(summary)
-    (out / "e2e.md").write_text(table)
+    atomic_write_text(out / "e2e.md", table)
     info(table)
     return summary
 

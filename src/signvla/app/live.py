@@ -14,23 +14,30 @@ from signvla.console import info, warn
 
 def run_live(args: argparse.Namespace) -> dict[str, Any]:
     from signvla._optional import require
+    from signvla.app.pipeline import build_pipeline
     from signvla.app.runtime import InstructionSlot, LiveRuntime, RobotController, RuntimeConfig
-    from signvla.policy.registry import make_policy
-    from signvla.sim.tabletop import SimConfig, make_env
+    from signvla.rollout.policies import make_policy
+    from signvla.sim.envs import make_env
+    from signvla.sim.tabletop import SimConfig
     from signvla.sources import open_source
-    from signvla.stream.cli import build_pipeline
-    from signvla.stream.overlay import _text, draw_hands, draw_panel
+    from signvla.stream.overlay import draw_hands, draw_panel, put_text
 
     is_camera = str(args.source).startswith("webcam:")
     if not (args.realtime or is_camera):
         # A recorded video: the deterministic lockstep driver of the demo.
         from signvla.app.demo import DemoConfig, run_demo
 
+        # --out is the MP4 file here too; the report and frames go beside it
+        folder = (os.path.dirname(args.out) or ".") if args.out else "runs/run"
         cfg = DemoConfig(source=args.source, suite=args.suite, task_id=args.task,
                          policy=args.policy, checkpoint=args.checkpoint,
                          confirm_sign="YES" if args.confirm == "yes" else "",
-                         out=os.path.dirname(args.out) if args.out else "runs/run")
-        return run_demo(cfg)
+                         out=folder)
+        r = run_demo(cfg)
+        if args.out and r.get("video") and os.path.abspath(r["video"]) != os.path.abspath(args.out):
+            os.replace(r["video"], args.out)
+            r["video"] = args.out
+        return r
     cv2 = require("cv2")
     src = open_source(args.source)
     w, h = src.size
@@ -52,31 +59,34 @@ def run_live(args: argparse.Namespace) -> dict[str, Any]:
          f"{args.task}; press q to quit")
     rt.start_control()
     t0 = time.monotonic()
+    # The camera is read and MediaPipe runs on threads of their own (the oldest waiting frame
+    # is dropped when the sign side falls behind a camera); the rest of the sign side and the
+    # slot hand-over run here, frame by frame in order.
     try:
-        for frame in src:
-            out = rt.process(frame.image, frame.t)
-            for c in ([out.commit] if out.commit else []):
-                info(f"commit {c.gloss} (p={c.confidence:.2f})")
-            if show or writer is not None:
-                img = frame.image.copy()
-                draw_hands(img, out.hands.landmarks, out.hands.present)
-                cur = rt.slot.get().instruction or ""
-                draw_panel(img, pipeline.top(3), [c.gloss for c in pipeline.commits], "", cur)
-                view = rt.latest_view
-                if view is not None:
-                    robot = cv2.resize(np.ascontiguousarray(view), (img.shape[0], img.shape[0]))
-                    step = rt.latest_step
-                    if step is not None:
-                        _text(robot, f"{step.mode} step {step.index}", (10, 24), 0.55)
-                    img = np.concatenate([img, robot], axis=1)
-                if writer is not None:
-                    writer.write(img)
-                if show:
-                    cv2.imshow("SignVLA", img[:, :, ::-1])
-                    if cv2.waitKey(1) & 0xFF in (27, ord("q")):
-                        break
-            if args.max_seconds and time.monotonic() - t0 > args.max_seconds:
-                break
+        with pipeline.run(src, consume=rt.process_landmarks) as run:
+            for frame, out in run:
+                for c in ([out.commit] if out.commit else []):
+                    info(f"commit {c.gloss} (p={c.confidence:.2f})")
+                if show or writer is not None:
+                    img = frame.image.copy()
+                    draw_hands(img, out.hands.landmarks, out.hands.present)
+                    cur = rt.slot.get().instruction or ""
+                    draw_panel(img, pipeline.top(3), [c.gloss for c in pipeline.commits], "", cur)
+                    view = rt.latest_view
+                    if view is not None:
+                        robot = cv2.resize(np.ascontiguousarray(view), (img.shape[0], img.shape[0]))
+                        step = rt.latest_step
+                        if step is not None:
+                            put_text(robot, f"{step.mode} step {step.index}", (10, 24), 0.55)
+                        img = np.concatenate([img, robot], axis=1)
+                    if writer is not None:
+                        writer.write(img)
+                    if show:
+                        cv2.imshow("SignVLA", img[:, :, ::-1])
+                        if cv2.waitKey(1) & 0xFF in (27, ord("q")):
+                            break
+                if args.max_seconds and time.monotonic() - t0 > args.max_seconds:
+                    break
     finally:
         src.close()
         result = rt.close()

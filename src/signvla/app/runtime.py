@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from signvla.policy.base import NOOP_ACTION, check_chunk
+from signvla.policy.orientation import to_policy
 from signvla.sim.base import CONTROL_HZ, MAX_STEPS, NUM_WAIT_STEPS
 from signvla.stream.timing import StageTimer
 
@@ -83,6 +84,12 @@ class InstructionSlot:
     def stop(self, t: float) -> SlotState:
         with self._lock:
             self._state = SlotState(None, self._state.version + 1, True, float(t))
+            return self._state
+
+    def clear(self, t: float) -> SlotState:
+        """No instruction and not stopped: a fresh start (the web page's scene reset)."""
+        with self._lock:
+            self._state = SlotState(None, self._state.version + 1, False, float(t))
             return self._state
 
 
@@ -273,25 +280,31 @@ def run_lockstep(frames: Iterable, pipeline, controller: RobotController, fps: f
                  init_state: int = 0, tail_steps: int | None = None,
                  on_frame: Callable[[Any, Any], None] | None = None,
                  progress: Callable[[int], None] | None = None,
-                 on_signing_done: Callable[[], None] | None = None) -> RunResult:
+                 on_signing_done: Callable[[], None] | None = None,
+                 pipelined: bool = False) -> RunResult:
     """Offline driver: after each video frame at time t, the control side catches up to
     ``t * control_hz`` steps. After the video, control runs on (signer idle) until success or
-    the instruction's step budget. Deterministic for a given video."""
+    the instruction's step budget. Deterministic for a given video.
+
+    ``pipelined``: MediaPipe reads the next frames on the landmark thread while this thread runs
+    the rest of the sign side and the control steps; lossless (no frame is ever dropped), so the
+    result is the sequential one, only sooner."""
     from signvla.stream.live import event_to_dict
+    from signvla.stream.pipelining import LOSSLESS, SEQUENTIAL
 
     result = RunResult()
     slot = controller.slot
     controller.reset(init_state)
     hz = controller.config.control_hz
-    for frame in frames:
-        out = pipeline.process(frame.image, frame.t)
-        apply_events(out.events, slot, result, controller.index)
-        if on_frame is not None:
-            on_frame(frame, out)
-        while controller.index < int((frame.t + 1.0 / fps) * hz):
-            controller.step()
-        if progress is not None:
-            progress(1)
+    with pipeline.run(frames, LOSSLESS if pipelined else SEQUENTIAL) as run:
+        for frame, out in run:
+            apply_events(out.events, slot, result, controller.index)
+            if on_frame is not None:
+                on_frame(frame, out)
+            while controller.index < int((frame.t + 1.0 / fps) * hz):
+                controller.step()
+            if progress is not None:
+                progress(1)
     # Signing is over: let the robot finish the current instruction.
     if on_signing_done is not None:
         on_signing_done()
@@ -376,7 +389,7 @@ class LiveRuntime:
                 try:
                     size = self.controller.config.view_size
                     img = self.controller.env.render(("agentview",), size)["agentview_image"]
-                    self.latest_view = img[::-1, ::-1]  # LIBERO renders upside down
+                    self.latest_view = to_policy(img)  # what the policy sees
                 except Exception:  # a render hiccup must not stop control
                     pass
             self.latest_step = rec
@@ -428,5 +441,16 @@ class LiveRuntime:
         self.result.latency["confirm_to_action_ms"] = _percentiles([x * 1000 for x in lat])
         if self.perception_times:
             tot = float(np.sum(self.perception_times))
-            self.result.latency["perception_fps"] = len(self.perception_times) / tot if tot else 0.0
+            fps = len(self.perception_times) / tot if tot else 0.0
+            run = getattr(self.pipeline, "last_run", None)
+            if run is not None:
+                stats = run.stats()
+                self.result.latency["sign_side_run"] = stats
+                lm = self.pipeline.timer.summary().get("landmarks")
+                if stats["pipelined"] and lm and fps:
+                    # Two stages on two threads: the slower one sets the pace.
+                    fps = min(fps, 1000.0 / lm["mean_ms"])
+                elif lm and tot:
+                    fps = len(self.perception_times) / (tot + lm["mean_ms"] * lm["count"] / 1000)
+            self.result.latency["perception_fps"] = fps
         return self.result

@@ -3,40 +3,9 @@
 from __future__ import annotations
 
 from signvla.errors import InputError
+from signvla.language.grammar import task_glosses
 
-
-def task_glosses(scene_name: str, task_id: int) -> tuple[str, ...]:
-    """A canonical sign sequence for a task: ``PICK <object> PUT IN <target>`` for pick-and-
-    place, ``PUT <object> ON|IN <target>`` for put, ``MOVE <object> LEFT|RIGHT`` for moves;
-    objects with no sign are fingerspelled (their letters as glosses). Checked against the
-    grammar, so the sequence is guaranteed to mean that task."""
-    from signvla.language.grammar import translate
-    from signvla.language.scenes import get_scene
-
-    scene = get_scene(scene_name)
-    task = scene.task(task_id)
-    cmd = task.command
-    if cmd is None:
-        raise InputError(f"task {task_id} of {scene_name!r} cannot be signed: {task.unsignable}")
-    obj = scene.glosses_for(cmd.object)
-    if cmd.action == "move":
-        seq = ("MOVE", *obj, cmd.direction.upper())
-    elif cmd.target is not None:
-        tgt = scene.glosses_for(cmd.target)
-        rel = (cmd.relation or "in").upper()
-        seq = (("PICK", *obj, "PUT", rel, *tgt) if cmd.action == "pick_place"
-               else ("PUT", *obj, rel, *tgt))
-    elif cmd.action == "open":
-        seq = ("OPEN", *obj)
-    elif cmd.action == "turn_on":
-        seq = ("TURN", "ON", *obj)
-    else:
-        raise InputError(f"no canonical sign sequence for action {cmd.action!r}")
-    r = translate(seq, scene)
-    if getattr(r, "task_id", None) != task_id:
-        raise InputError(f"canonical sequence {' '.join(seq)} does not mean task {task_id} "
-                         f"of {scene_name!r}: {getattr(r, 'reason', r)}")
-    return seq
+__all__ = ["command_task", "task_glosses"]
 
 
 def command_task(scene_name: str, glosses: tuple[str, ...] | list[str]) -> int:

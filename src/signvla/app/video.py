@@ -5,12 +5,16 @@ interrupted run never leaves a truncated video under the final name."""
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from signvla._optional import available, require
+from signvla.files import atomic_path
+
+
+class _Discarded(Exception):
+    """Thrown into the atomic write to drop the temporary (never escapes)."""
 
 
 class VideoWriter:
@@ -18,11 +22,10 @@ class VideoWriter:
 
     def __init__(self, path: str | os.PathLike, fps: float = 20.0) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.fps = float(fps)
-        fd, self._tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.stem}.",
-                                         suffix=".mp4")
-        os.close(fd)
+        # the temporary lives from here to close()/abort(), so the context is entered by hand
+        self._target = atomic_path(self.path, suffix=".mp4")
+        self._tmp = str(self._target.__enter__())
         self._impl = None
         self._size: tuple[int, int] | None = None
         self.frames = 0
@@ -78,11 +81,17 @@ class VideoWriter:
             self._container.close()
         elif self._impl == "cv2":
             self._cv.release()
+        self._impl = "closed"
         if self.frames == 0:
-            Path(self._tmp).unlink(missing_ok=True)
+            self._discard()
             return None
-        os.replace(self._tmp, self.path)
+        self._target.__exit__(None, None, None)  # rename over self.path, ordinary permissions
         return self.path
+
+    def _discard(self) -> None:
+        """Remove the temporary; nothing appears under the final name."""
+        err = _Discarded()
+        self._target.__exit__(_Discarded, err, None)
 
     def __enter__(self) -> VideoWriter:
         return self
@@ -95,8 +104,9 @@ class VideoWriter:
             elif self._impl == "cv2":
                 self._cv.release()
         finally:
-            self._impl = "closed"
-            Path(self._tmp).unlink(missing_ok=True)
+            if self._impl != "closed":
+                self._impl = "closed"
+                self._discard()
 
     def __exit__(self, *exc) -> None:
         if exc[0] is not None:

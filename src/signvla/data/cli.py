@@ -35,7 +35,14 @@ def add_dataset_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--limit-per-gloss", type=int, help="keep at most N clips per gloss")
     p.add_argument("--fps", type=float, default=30.0, help="frame rate to record for GISLR clips")
     p.add_argument("--mirrored", action="store_true",
-                   help="GISLR: recordings were selfie-mirrored (swap hands, flip x)")
+                   help="gislr, npy: recordings were selfie-mirrored (swap hands, flip x)")
+    p.add_argument("--csv", help="gislr: the clip table, if not ROOT/train.csv")
+    p.add_argument("--hand", choices=("left", "right"), default="right",
+                   help="npy: which hand 63-value one-hand vectors are (default: right)")
+    p.add_argument("--clip-frames", type=int, default=16,
+                   help="npy: frames per clip in a flat GLOSS/FRAME.npy folder (default 16)")
+    p.add_argument("--keep-implausible", action="store_true",
+                   help="npy: keep sequences that are not MediaPipe output (augmented copies)")
     p.add_argument("--signer-pattern",
                    help="folder: regex with a (?P<signer>...) group matched at the file name start")
 
@@ -62,7 +69,8 @@ def cmd_dataset(args: argparse.Namespace) -> dict:
             splits=args.splits or DEFAULT_SPLITS[args.kind],
             fractions=fractions,  # type: ignore[arg-type]
             seed=args.seed, link=args.link, limit_per_gloss=args.limit_per_gloss, fps=args.fps,
-            mirrored=args.mirrored, **kw)
+            mirrored=args.mirrored, csv=args.csv, hand=args.hand, clip_frames=args.clip_frames,
+            keep_implausible=args.keep_implausible, **kw)
     except (KeyError, ValueError) as exc:
         raise InputError(str(exc).strip('"')) from None
     rep = convert(args.kind, args.root, args.out, config)
@@ -72,7 +80,7 @@ def cmd_dataset(args: argparse.Namespace) -> dict:
          f"test {rep['per_split']['test']}; signer-disjoint: {rep['signer_disjoint']})")
     if rep.get("missing_glosses"):
         info(f"not found in the corpus: {', '.join(rep['missing_glosses'])}")
-    if rep["kind"] != "gislr":
+    if rep["kind"] not in ("gislr", "npy"):
         info(f"next: signvla extract --dataset {rep['out']}")
     rep["ok"] = True
     return rep

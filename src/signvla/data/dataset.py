@@ -12,13 +12,13 @@ from __future__ import annotations
 import csv
 import io
 import os
-import tempfile
 from collections import Counter
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 from signvla.errors import InputError
+from signvla.files import atomic_write_text
 from signvla.landmarks.sequence import LandmarkSequence
 
 COLUMNS = ("Participant ID", "Video file", "Gloss", "ASL-LEX Code", "split", "Landmarks file")
@@ -59,6 +59,9 @@ class SignDataset:
     def open(cls, root: str | os.PathLike) -> SignDataset:
         root = Path(root)
         path = root / "splits.csv"
+        if not root.is_dir():
+            raise InputError(f"no such folder: {root} (a SignVLA dataset folder with splits.csv; "
+                             f"create one with 'signvla synth' or 'signvla dataset')")
         if not path.is_file():
             raise InputError(f"{root} is not a SignVLA dataset: {path} not found "
                              f"(create one with 'signvla synth' or 'signvla dataset')")
@@ -118,7 +121,14 @@ class SignDataset:
         return self.root / s.landmarks
 
     def load(self, s: Sample) -> LandmarkSequence:
-        return LandmarkSequence.load(self.landmark_path(s))
+        from signvla.landmarks.convention import canonicalize
+
+        path = self.landmark_path(s)
+        if path.suffix.lower() == ".pose":  # pose-format files may stand in for .npz ones
+            from signvla.landmarks.pose_format import read_pose
+
+            return read_pose(path)
+        return canonicalize(LandmarkSequence.load(path))
 
     def with_samples(self, samples: Iterable[Sample]) -> SignDataset:
         return SignDataset(self.root, list(samples))
@@ -133,11 +143,7 @@ def write_splits(root: str | os.PathLike, samples: Iterable[Sample]) -> Path:
     w.writeheader()
     for s in samples:
         w.writerow(s.to_row())
-    fd, tmp = tempfile.mkstemp(dir=root, prefix=".splits.", suffix=".tmp")
-    with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-        f.write(buf.getvalue())
-    os.replace(tmp, root / "splits.csv")
-    return root / "splits.csv"
+    return atomic_write_text(root / "splits.csv", buf.getvalue())
 
 
 def assign_signer_splits(signers: Iterable[str], fractions: tuple[float, float, float] = (0.64, 0.16, 0.20),
@@ -163,5 +169,96 @@ def assign_signer_splits(signers: Iterable[str], fractions: tuple[float, float, 
     return out
 
 
+def _repair(table: dict, per: dict, have: dict, size: dict, gloss_total: dict) -> None:
+    """Fill (gloss, split) holes by moving a signer who has the gloss from a split that keeps
+    it without them (and keeps at least one signer), while that helps."""
+    for _ in range(4 * len(table)):
+        holes = [(g, sp) for g in gloss_total if gloss_total[g] >= len(SPLITS)
+                 for sp in SPLITS if have[sp][g] == 0]
+        if not holes:
+            return
+        moved = False
+        for g, sp in holes:
+            for name in sorted(table, key=lambda n: -per[n][g]):
+                src = table[name]
+                if src == sp or per[name][g] == 0:
+                    continue
+                if sum(1 for n in table if table[n] == src) < 2:
+                    continue
+                after = have[src] - per[name]
+                if any(after[h] == 0 and have[src][h] > 0 for h in per[name]):
+                    continue  # would open a hole where the signer leaves
+                table[name] = sp
+                have[src] -= per[name]
+                have[sp].update(per[name])
+                size[src] -= sum(per[name].values())
+                size[sp] += sum(per[name].values())
+                moved = True
+                break
+            if moved:
+                break
+        if not moved:
+            return
+
+
+def stratified_signer_splits(samples: Iterable[Sample],
+                             fractions: tuple[float, float, float] = (0.64, 0.16, 0.20),
+                             seed: int = 0, tries: int = 400) -> dict[str, str]:
+    """Signer-disjoint splits in which every gloss is in every split where the counts allow.
+
+    Whole signers are assigned, so a split can only hold a gloss some of its signers signed.
+    ``tries`` seeded signer orders are each filled greedily (every signer goes to the split
+    that most lacks its glosses, then its clip count); the order with the fewest (gloss,
+    split) holes, then the smallest deviation from ``fractions``, wins. Plain shuffling
+    (:func:`assign_signer_splits`) left a gloss with no training clip on real folders."""
+    import random
+    from collections import Counter, defaultdict
+
+    per: dict[str, Counter] = defaultdict(Counter)
+    for smp in samples:
+        per[smp.participant][smp.gloss] += 1
+    names = sorted(per)
+    if len(names) < 3:
+        raise InputError(f"need at least 3 signers for signer-disjoint splits, got {len(names)}")
+    total = sum(sum(c.values()) for c in per.values())
+    glosses = sorted({g for c in per.values() for g in c})
+    gloss_total = Counter()
+    for c in per.values():
+        gloss_total.update(c)
+    rng = random.Random(seed)
+    best, best_key = None, None
+    for _ in range(max(1, tries)):
+        order = names[:]
+        rng.shuffle(order)
+        have = {sp: Counter() for sp in SPLITS}
+        size = dict.fromkeys(SPLITS, 0)
+        table: dict[str, str] = {}
+        for k, name in enumerate(order):
+            left = len(order) - k
+            empty = [sp for sp in SPLITS if size[sp] == 0]
+            if len(empty) >= left:  # the last signers must give each split someone
+                choice = empty[0]
+            else:
+                def need(sp: str, name: str = name, have: dict = have,
+                         size: dict = size) -> tuple[float, float]:
+                    target = fractions[SPLITS.index(sp)] * total
+                    gain = sum(1 for g in per[name] if have[sp][g] == 0)
+                    room = (target - size[sp]) / max(target, 1.0)
+                    return (gain * (room > 0) + room, room)
+                choice = max(SPLITS, key=need)
+            table[name] = choice
+            have[choice].update(per[name])
+            size[choice] += sum(per[name].values())
+        _repair(table, per, have, size, gloss_total)
+        holes = sum(1 for g in glosses for sp in SPLITS
+                    if have[sp][g] == 0 and gloss_total[g] >= len(SPLITS))
+        dev = sum(abs(size[sp] / total - fractions[i]) for i, sp in enumerate(SPLITS))
+        key = (holes, round(dev, 6))
+        if best_key is None or key < best_key:
+            best, best_key = table, key
+    assert best is not None
+    return best
+
+
 __all__ = ["COLUMNS", "SPLITS", "Sample", "SignDataset", "assign_signer_splits", "replace",
-           "write_splits"]
+           "stratified_signer_splits", "write_splits"]

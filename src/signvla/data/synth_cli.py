@@ -78,9 +78,9 @@ def _stream(args, root: Path) -> dict:
            "left_handed": signer.left_handed, "seed": args.seed, "fps": st.fps,
            "frames": len(st.truth), "segments": st.segments, "files": files,
            "landmark_noise": args.noise}
-    from signvla.data.synth.dataset import _atomic_text
+    from signvla.files import atomic_write_text
 
-    _atomic_text(root / "stream.json", json.dumps(doc, indent=1))
+    atomic_write_text(root / "stream.json", json.dumps(doc, indent=1))
     signs = st.sign_segments()
     info(f"synthetic stream of {len(signs)} signs, {len(st.truth)} frames "
          f"({len(st.truth) / st.fps:.1f} s) -> {root}")
@@ -101,10 +101,10 @@ def _check(args, root: Path) -> dict:
                            optics=args.camera_blur,
                            progress=lambda it: progress(it, desc="render check"))
     table = format_table(summary)
-    from signvla.data.synth.dataset import _atomic_text
+    from signvla.files import atomic_write_text
 
-    _atomic_text(root / "render_check.txt", table + "\n")
-    _atomic_text(root / "render_check.json", json.dumps({"synthetic": True, "signers": n,
+    atomic_write_text(root / "render_check.txt", table + "\n")
+    atomic_write_text(root / "render_check.json", json.dumps({"synthetic": True, "signers": n,
                                                         "seed": args.seed,
                                                         "min_tracking_confidence":
                                                             args.min_tracking_confidence,

@@ -12,7 +12,7 @@ import argparse
 import itertools
 import os
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -20,8 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from signvla.console import info, progress, to_json, warn
+from signvla.console import info, progress, warn
 from signvla.errors import InputError, SignVLAError
+from signvla.files import atomic_write_json
 
 SUMMARY_NAME = "summary.json"
 PREFETCH_FRAMES = 4  # frames decoded ahead on a thread while MediaPipe works
@@ -92,25 +93,6 @@ def plan_inputs(inputs: Iterable[str], out: Path) -> list[Job]:
     return jobs
 
 
-def plan_dataset(root: Path, out: Path | None) -> tuple[list[Job], Any, Path]:
-    """Jobs for every sample of a dataset folder that has a video."""
-    from signvla.data.dataset import SignDataset
-
-    ds = SignDataset.open(root)
-    out = out or root / "landmarks"
-    jobs = []
-    for s in ds.samples:
-        if not s.video:
-            continue
-        rel = Path(s.video)
-        rel = Path(*rel.parts[1:]) if rel.parts and rel.parts[0] == "videos" else rel
-        jobs.append(Job(str(root / s.video), str(out / rel.with_suffix(".npz")),
-                        {"gloss": s.gloss, "participant": s.participant, "split": s.split}))
-    if not jobs:
-        raise InputError(f"dataset {root} has no samples with a 'Video file' to extract")
-    return jobs, ds, out
-
-
 # ---- work -----------------------------------------------------------------------------------
 
 _WORKER: dict[str, Any] = {}
@@ -155,17 +137,34 @@ def run_job(job: Job, extractor=None, expected_name: str = "", force: bool = Fal
     try:
         src = open_source(job.input, max_frames=job.max_frames)
         live = is_webcam(job.input)
+        expected = None if live else getattr(src, "num_frames", None)
         try:
             seq = extract_clip(src, extractor, on_frame=on_frame, meta=job.meta,
                                prefetch_frames=PREFETCH_FRAMES, stop_on_interrupt=live)
         finally:
             src.close()
+        partial = partial_decode(len(seq), expected)
+        if partial:
+            seq.meta["partial_decode"] = partial
         seq.save(out)
     except SignVLAError as exc:
         return {**res, "status": "failed", "reason": str(exc)}
     except Exception as exc:  # a decoder or MediaPipe failure on one clip must not stop the rest
         return {**res, "status": "failed", "reason": f"{type(exc).__name__}: {exc}"}
-    return {**res, "status": "done", "seconds": time.perf_counter() - t0, **seq.hand_counts()}
+    done = {**res, "status": "done", "seconds": time.perf_counter() - t0, **seq.hand_counts()}
+    if partial:
+        done["partial_decode"] = partial
+    return done
+
+
+def partial_decode(decoded: int, expected: int | None) -> dict | None:
+    """{"frames", "expected_frames"} when a video decoded to clearly fewer frames than its
+    container declares (a truncated or damaged file: the decoder stops early without an
+    error); None otherwise. The declared count is an estimate for some containers, so a
+    shortfall of up to 2 frames or 5 % is not flagged."""
+    if not expected or decoded >= expected - max(2, 0.05 * expected):
+        return None
+    return {"frames": int(decoded), "expected_frames": int(expected)}
 
 
 def run_jobs(jobs: list[Job], config, workers: int = 1, force: bool = False) -> list[dict]:
@@ -240,30 +239,29 @@ def summarize(results: list[dict], seconds: float) -> dict:
     s["frames_per_second"] = round(new_frames / seconds, 2) if seconds > 0 and new_frames else 0.0
     s["failures"] = [{"input": r["input"], "reason": r["reason"]} for r in results
                      if r["status"] == "failed"]
+    # extracted, but only partly decodable: kept (the frames are real) and named
+    s["partial"] = [{"input": r["input"], **r["partial_decode"]} for r in results
+                    if r.get("partial_decode")]
     return s
-
-
-def _write_json_atomic(path: Path, obj: dict) -> None:
-    import tempfile
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(to_json(obj, indent=2) + "\n")
-    os.replace(tmp, path)
 
 
 # ---- signvla extract ------------------------------------------------------------------------
 
-def add_extract_args(p: argparse.ArgumentParser) -> None:
+# The command itself (``add_extract_args`` / ``cmd_extract``) lives in ``signvla.data.extract``:
+# its ``--dataset`` mode reads and rewrites a dataset folder, a later stage than landmarks. The
+# parts here are what extraction needs without any dataset: inputs -> jobs -> files + summary.
+
+def add_input_args(p: argparse.ArgumentParser) -> None:
+    """``INPUT...`` and ``--out``: the clips to extract and where their files go."""
     p.add_argument("inputs", nargs="*", metavar="INPUT",
                    help="video files, image folders (one clip each), folders of videos "
                         "(searched recursively), or webcam:N")
     p.add_argument("--out", type=Path, metavar="DIR", help="output folder for the .npz files and summary.json "
                                             "(default with --dataset: DATASET/landmarks)")
-    p.add_argument("--dataset", type=Path, metavar="DIR",
-                   help="extract every video of a dataset folder and fill the 'Landmarks file' "
-                        "column of its splits.csv")
+
+
+def add_extractor_args(p: argparse.ArgumentParser) -> None:
+    """The extractor's settings, workers, ``--max-frames`` and ``--force``."""
     p.add_argument("--workers", type=int, default=1, metavar="N",
                    help="parallel worker processes (default 1)")
     p.add_argument("--holistic", action="store_true",
@@ -303,25 +301,36 @@ def config_from_args(args: argparse.Namespace):
         raise InputError(str(exc)) from None
 
 
-def cmd_extract(args: argparse.Namespace) -> dict:
-    config = config_from_args(args)
-    if args.workers < 1:
-        raise InputError(f"--workers must be >= 1, got {args.workers}")
-    if args.workers > (os.cpu_count() or 1):
-        warn(f"--workers {args.workers} exceeds this machine's {os.cpu_count()} CPUs; "
+def check_workers(workers: int) -> None:
+    """Refuse fewer than one worker; warn about more workers than CPUs."""
+    if workers < 1:
+        raise InputError(f"--workers must be >= 1, got {workers}")
+    if workers > (os.cpu_count() or 1):
+        warn(f"--workers {workers} exceeds this machine's {os.cpu_count()} CPUs; "
              f"extra workers only compete for them")
-    ds = None
-    if args.dataset is not None:
-        if args.inputs:
-            raise InputError("give either INPUT files or --dataset DIR, not both")
-        jobs, ds, out = plan_dataset(args.dataset, args.out)
-    else:
-        if not args.inputs:
-            raise InputError("nothing to extract: give INPUT files/folders/webcam:N or --dataset DIR")
-        if args.out is None:
-            raise InputError("--out DIR is required (where the .npz files go)")
-        out = args.out
-        jobs = plan_inputs(args.inputs, out)
+
+
+def plan_from_args(args: argparse.Namespace) -> tuple[list[Job], Path]:
+    """Jobs and output folder for ``INPUT...`` with ``--out``."""
+    if not args.inputs:
+        raise InputError("nothing to extract: give INPUT files/folders/webcam:N or --dataset DIR")
+    if args.out is None:
+        raise InputError("--out DIR is required (where the .npz files go)")
+    # nothing there at all is a typo: say so before any extractor starts or a bar is drawn (a
+    # missing clip among others is one failure in the summary, and the rest are extracted)
+    missing = [i for i in args.inputs if not str(i).startswith("webcam") and not Path(i).exists()]
+    if missing and len(missing) == len(args.inputs):
+        raise InputError(f"input not found: {', '.join(map(str, missing))} (expected video files, "
+                         f"image folders, folders of videos or webcam:N)")
+    return plan_inputs(args.inputs, args.out), args.out
+
+
+def run_extract(args: argparse.Namespace, config, jobs: list[Job], out: Path,
+                after: Callable[[list[dict]], dict] | None = None) -> dict:
+    """Run ``jobs``, write ``OUT/summary.json`` and return the command's summary.
+
+    ``after(results)`` runs once all clips are done (the dataset mode fills splits.csv there);
+    its dict joins the summary, before the summary file is written."""
     if args.max_frames is not None:
         jobs = [replace(j, max_frames=args.max_frames) for j in jobs]
     out.mkdir(parents=True, exist_ok=True)
@@ -334,39 +343,24 @@ def cmd_extract(args: argparse.Namespace) -> dict:
     summary = summarize(results, time.perf_counter() - t0)
     summary.update({"out": str(out), "extractor": extractor_name(config),
                     "workers": args.workers, "mirrored": config.mirrored})
-    if ds is not None:
-        summary["dataset"] = str(args.dataset)
-        summary["dataset_rows_updated"] = _fill_dataset(ds, jobs, results)
+    if after is not None:
+        summary.update(after(results))
     detail = [{k: r.get(k) for k in ("input", "output", "status", "frames", "hands0", "hands1",
-                                     "hands2")} for r in results]
+                                     "hands2", "partial_decode") if k in r or k != "partial_decode"}
+              for r in results]
     # the per-clip list goes to the file only: a corpus of 80k clips would flood stdout
-    _write_json_atomic(out / SUMMARY_NAME, {**summary, "clips_detail": detail})
+    atomic_write_json(out / SUMMARY_NAME, {**summary, "clips_detail": detail})
     summary["summary_file"] = str(out / SUMMARY_NAME)
     summary["ok"] = summary["failed"] == 0
     info(f"{summary['clips']} clips: {summary['extracted']} extracted, {summary['skipped']} "
          f"skipped (already done), {summary['failed']} failed; {summary['frames']} frames "
          f"(0 hands: {summary['hands0']}, 1: {summary['hands1']}, 2: {summary['hands2']})")
+    for p in summary.get("partial", []):
+        warn(f"{p['input']}: only {p['frames']} of its {p['expected_frames']} frames could be "
+             f"decoded (truncated or damaged file); the landmarks cover those frames only")
     if summary["failed"]:
         summary["_exit_code"] = 1
     return summary
-
-
-def _fill_dataset(ds, jobs: list[Job], results: list[dict]) -> int:
-    from signvla.data.dataset import write_splits
-
-    by_video = {}
-    for j, r in zip(jobs, results, strict=True):
-        if r["status"] in ("done", "skipped"):
-            by_video[j.input] = Path(os.path.relpath(j.output, ds.root)).as_posix()
-    new, n = [], 0
-    for s in ds.samples:
-        lm = by_video.get(str(ds.root / s.video)) if s.video else None
-        if lm is not None and lm != s.landmarks:
-            s = replace(s, landmarks=lm)
-            n += 1
-        new.append(s)
-    write_splits(ds.root, new)
-    return n
 
 
 # ---- signvla pose ---------------------------------------------------------------------------

@@ -31,13 +31,13 @@ from __future__ import annotations
 import io
 import os
 import struct
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from signvla.errors import InputError
+from signvla.files import atomic_write_bytes
 from signvla.landmarks.sequence import (
     HAND_LANDMARK_NAMES,
     NUM_HAND_LANDMARKS,
@@ -255,18 +255,7 @@ def encode_pose(pf: PoseFile) -> bytes:
 
 def write_pose_file(pf: PoseFile, path: str | os.PathLike) -> Path:
     """Write atomically (temp file + rename)."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    data = encode_pose(pf)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return p
+    return atomic_write_bytes(path, encode_pose(pf))
 
 
 # ---- LandmarkSequence <-> Holistic .pose ----------------------------------------------------
@@ -350,11 +339,16 @@ def pose_to_sequence(pf: PoseFile, source: str = "", person: int = 0) -> Landmar
     w = pf.width if pf.width > 0 else 1
     h = pf.height if pf.height > 0 else 1
     dims = pf.dims
+    # pose-format's Pose.normalize() (shoulder-centred, in shoulder widths) leaves pixel space:
+    # such coordinates are isotropic already, and z was scaled by the same factor while still
+    # in MediaPipe's width units, so it needs the width back (see landmarks.convention).
+    unplaced = _looks_normalized(pf, person, w, h)
     lm = np.zeros((t, 2, NUM_HAND_LANDMARKS, 3), np.float32)
     score = np.zeros((t, 2), np.float32)
     present = np.zeros((t, 2), bool)
     k = min(dims, 3)
-    inv = np.array([1.0 / w, 1.0 / h, 1.0], np.float32)[:k]
+    inv = (np.array([1.0, 1.0, float(w)], np.float32) if unplaced else
+           np.array([1.0 / w, 1.0 / h, 1.0], np.float32))[:k]
     for slot, name in ((0, "LEFT_HAND_LANDMARKS"), (1, "RIGHT_HAND_LANDMARKS")):
         sl = pf.component_slice(name)
         order = _hand_order(pf.component(name), where)  # type: ignore[arg-type]
@@ -376,10 +370,29 @@ def pose_to_sequence(pf: PoseFile, source: str = "", person: int = 0) -> Landmar
     bad = ~np.isfinite(lm[present]).all(axis=(1, 2)) if present.any() else np.zeros(0, bool)
     if bad.any():
         raise InputError(f"{where}: NaN/inf coordinates in {int(bad.sum())} present hands")
-    return LandmarkSequence(
-        lm, present, score, None, pf.fps if pf.fps > 0 else 30.0, source or "",
-        f"pose-format-v{pf.version:.1f}",
-        (pf.width, pf.height) if pf.width > 0 and pf.height > 0 else (0, 0), {}, pose)
+    from signvla.landmarks.convention import canonicalize
+
+    size = (pf.width, pf.height) if pf.width > 0 and pf.height > 0 and not unplaced else (0, 0)
+    seq = LandmarkSequence(lm, present, score, None, pf.fps if pf.fps > 0 else 30.0, source or "",
+                           f"pose-format-v{pf.version:.1f}", size, {}, pose)
+    return canonicalize(seq, xy="unplaced" if unplaced else "auto")
+
+
+def _looks_normalized(pf: PoseFile, person: int, w: int, h: int) -> bool:
+    """True when the hands are not in pixels of a (w, h) frame: a median hand size
+    |middle MCP - wrist| under 2 units in a frame over 2 pixels wide, as
+    ``Pose.normalize()`` leaves them (about 0.3 shoulder widths)."""
+    if w <= 2 or h <= 2 or pf.data.shape[0] == 0:
+        return False
+    sizes = []
+    for name in ("LEFT_HAND_LANDMARKS", "RIGHT_HAND_LANDMARKS"):
+        sl = pf.component_slice(name)
+        order = _hand_order(pf.component(name), "<pose>")  # type: ignore[arg-type]
+        d = pf.data[:, person, sl][:, order, :2].astype(np.float64)
+        ok = (pf.confidence[:, person, sl][:, order] > 0).all(axis=1)
+        if ok.any():
+            sizes.append(np.linalg.norm(d[ok, 9] - d[ok, 0], axis=-1))
+    return bool(sizes) and float(np.median(np.concatenate(sizes))) < 2.0
 
 
 def read_pose(path: str | os.PathLike, person: int = 0) -> LandmarkSequence:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from signvla.errors import InputError
+from signvla.files import atomic_path
 
 LEFT, RIGHT = 0, 1
 NUM_HAND_LANDMARKS = 21
@@ -173,7 +173,6 @@ class LandmarkSequence:
     def save(self, path: str | os.PathLike) -> Path:
         """Write atomically (temp file + rename): a crash never leaves a half-written clip."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         arrays: dict[str, np.ndarray] = {
             "landmarks": self.landmarks, "present": self.present, "score": self.score,
             "fps": np.float64(self.fps), "source": np.str_(self.source),
@@ -185,14 +184,8 @@ class LandmarkSequence:
             arrays["world"] = self.world
         if self.pose is not None:
             arrays["pose"] = self.pose
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez_compressed(f, **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            np.savez_compressed(f, **arrays)  # a file object: no ".npz" appended to the name
         return path
 
     @classmethod

@@ -43,12 +43,19 @@ def cmd_translate(args: argparse.Namespace) -> dict:
     from signvla.language.scenes import SCENES, get_scene
 
     if args.list_scenes:
+        from signvla.language.grammar import task_glosses
+
+        scenes = []
         for s in SCENES.values():
             info(f"{s.name}: {s.description}")
-            for t in s.tasks:
-                how = t.unsignable and f"(cannot be signed: {t.unsignable})"
-                info(f"  {t.task_id}: {t.instruction}  {how or ''}")
-        return {"ok": True, "scenes": [s.to_dict() for s in SCENES.values()]}
+            d = s.to_dict()
+            for t, td in zip(s.tasks, d["tasks"], strict=True):
+                signs = None if t.unsignable else " ".join(task_glosses(s.name, t.task_id))
+                td["signs"] = signs
+                how = f"signs: {signs}" if signs else f"(cannot be signed: {t.unsignable})"
+                info(f"  {t.task_id}: {t.instruction}  {how}")
+            scenes.append(d)
+        return {"ok": True, "scenes": scenes}
     try:
         scene = get_scene(args.scene)
     except KeyError as exc:

@@ -3,6 +3,8 @@
 Grammar (``NP`` is an object phrase: one or more object signs and/or fingerspelled words)::
 
     command   := PICKV [UP] NP [PLACEV] [REL] NP     -> pick_place   PICK BUTTER PUT IN BASKET
+               | PICKV [UP] NP REL NP PLACEV [REL] NP -> pick_place  PICK BOWL ON S T O V E
+                                                                    PUT ON PLATE
                | PLACEV NP [REL] NP                  -> put          PUT BOWL ON PLATE
                | MOVE NP DIR                         -> move         MOVE CUP LEFT
                | MOVE NP [REL] NP                    -> put          MOVE BOWL ON PLATE
@@ -12,6 +14,11 @@ Grammar (``NP`` is an object phrase: one or more object signs and/or fingerspell
     PLACEV    := PUT | PLACE | GIVE
     REL       := IN | ON
     DIR       := LEFT | RIGHT | UP | DOWN
+
+In the second pick rule the object phrase carries where the object is (``BOWL ON STOVE``: "the
+black bowl on the stove" of LIBERO-Spatial); the place verb is then required, so the locative
+can never be read as the destination. Such phrases resolve like any other, against the scene's
+object names and aliases with the relation word inside.
 
 Two adjacent NPs without a sign between them (``PICK CREAM CHEESE BASKET``) are split at every
 point; only splits where both halves name scene objects survive, and more than one surviving
@@ -36,6 +43,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+from signvla.errors import InputError
 from signvla.language.command import (
     Command,
     Incomplete,
@@ -89,8 +97,10 @@ def lex(glosses: Sequence[str]) -> tuple[list[Token], Rejection | None]:
     for i, gloss in enumerate(g):
         kind = GLOSS_KIND.get(gloss)
         if kind is None:
+            spell = (f"; to name it, fingerspell it: {' '.join(gloss)}"
+                     if gloss.isalpha() and len(gloss) > 1 else "")
             return tokens, Rejection(g, f"{gloss!r} (gloss {i + 1}) is not one of the 33 command "
-                                        f"signs, a letter A-Z or IDLE", "unknown_gloss")
+                                        f"signs, a letter A-Z or IDLE{spell}", "unknown_gloss")
         if kind == GlossKind.IDLE:
             continue
         if kind == GlossKind.CONTROL:
@@ -118,9 +128,12 @@ def lex(glosses: Sequence[str]) -> tuple[list[Token], Rejection | None]:
 
 
 # Pattern elements: (op, arg). op: verb / opt_verb / opt_dir / rel / opt_rel / lit_rel / dir / np
+# / np_loc (an object phrase with a locative inside: NOUNS REL NOUNS)
 _RULES: tuple[tuple[str, tuple[tuple[str, object], ...]], ...] = (
     ("pick_place", (("verb", PICK_VERBS), ("opt_dir", frozenset({"up"})), ("np", "object"),
                     ("opt_verb", PLACE_VERBS), ("opt_rel", None), ("np", "target"))),
+    ("pick_place", (("verb", PICK_VERBS), ("opt_dir", frozenset({"up"})), ("np_loc", "object"),
+                    ("verb", PLACE_VERBS), ("opt_rel", None), ("np", "target"))),
     ("put", (("verb", PLACE_VERBS), ("np", "object"), ("opt_rel", None), ("np", "target"))),
     ("move", (("verb", frozenset({"MOVE"})), ("np", "object"),
               ("dir", frozenset({"left", "right", "up", "down"})))),
@@ -143,6 +156,8 @@ def _describe(op: str, arg: object) -> str:
         return str(arg).upper()
     if op == "dir":
         return "a direction (LEFT/RIGHT/UP/DOWN)"
+    if op == "np_loc":
+        return "the object and where it is (e.g. BOWL ON PLATE)"
     return "the target object" if arg == "target" else "the object"
 
 
@@ -153,6 +168,14 @@ class _Match:
     full: bool
     expecting: list[str]  # for prefixes: what may come next
     open_np: str | None  # role of an NP that reaches the end of the input (could grow)
+
+
+def _noun_run(tokens: list[Token], i: int) -> int:
+    """How many object-word tokens start at ``i`` (an object phrase's longest extent)."""
+    n = 0
+    while i + n < len(tokens) and tokens[i + n].kind == "noun":
+        n += 1
+    return n
 
 
 def _match(rule_action: str, pat, tokens: list[Token], fail: list) -> Iterator[_Match]:
@@ -197,15 +220,35 @@ def _match(rule_action: str, pat, tokens: list[Token], fail: list) -> Iterator[_
             if op == "opt_rel":
                 yield from go(pi + 1, ti, binds, open_np)
         elif op == "np":
-            run = 0
-            while ti + run < n and tokens[ti + run].kind == "noun":
-                run += 1
+            run = _noun_run(tokens, ti)
             if run == 0:
                 fail.append((ti, _describe(op, arg)))
                 return
             for k in range(1, run + 1):
                 yield from go(pi + 1, ti + k, {**binds, arg: tokens[ti:ti + k]},
                               arg if ti + k == n else None)
+        elif op == "np_loc":
+            run = _noun_run(tokens, ti)
+            if run == 0:
+                fail.append((ti, _describe(op, arg)))
+                return
+            j = ti + run  # the relation must follow the whole first noun run
+            if j == n:
+                return  # no locative signed yet: the plain pick rule reads this prefix
+            if tokens[j].kind != "rel":
+                fail.append((j, "IN/ON"))
+                return
+            run2 = _noun_run(tokens, j + 1)
+            if run2 == 0:
+                if j + 1 == n:  # "PICK BOWL ON": the place of the object may follow
+                    yield _Match(rule_action, dict(binds), False, ["where the object is"], None)
+                else:
+                    fail.append((j + 1, _describe(op, arg)))
+                return
+            for k in range(1, run2 + 1):
+                end = j + 1 + k
+                yield from go(pi + 1, end, {**binds, arg: tokens[ti:end]},
+                              arg if end == n else None)
 
     yield from go(0, 0, {}, None)
 
@@ -420,6 +463,38 @@ def translate(glosses: Sequence[str], scene: Scene | str, final: bool = True) ->
     got = tokens[at].text if at < len(tokens) else "the end"
     return Rejection(g, f"after {before!r} the grammar expects {' or '.join(want)}, not {got}",
                      "syntax", scene.name)
+
+
+def task_glosses(scene_name: str, task_id: int) -> tuple[str, ...]:
+    """A canonical sign sequence for a task: ``PICK <object> PUT IN <target>`` for pick-and-
+    place, ``PUT <object> ON|IN <target>`` for put, ``MOVE <object> LEFT|RIGHT`` for moves;
+    objects with no sign are fingerspelled (their letters as glosses). Checked against the
+    grammar, so the sequence is guaranteed to mean that task (the demo, the end-to-end
+    evaluation and ``translate --list-scenes`` show these)."""
+    scene = get_scene(scene_name)
+    task = scene.task(task_id)
+    cmd = task.command
+    if cmd is None:
+        raise InputError(f"task {task_id} of {scene_name!r} cannot be signed: {task.unsignable}")
+    obj = scene.glosses_for(cmd.object)
+    if cmd.action == "move":
+        seq = ("MOVE", *obj, cmd.direction.upper())
+    elif cmd.target is not None:
+        tgt = scene.glosses_for(cmd.target)
+        rel = (cmd.relation or "in").upper()
+        seq = (("PICK", *obj, "PUT", rel, *tgt) if cmd.action == "pick_place"
+               else ("PUT", *obj, rel, *tgt))
+    elif cmd.action == "open":
+        seq = ("OPEN", *obj)
+    elif cmd.action == "turn_on":
+        seq = ("TURN", "ON", *obj)
+    else:
+        raise InputError(f"no canonical sign sequence for action {cmd.action!r}")
+    r = translate(seq, scene)
+    if getattr(r, "task_id", None) != task_id:
+        raise InputError(f"canonical sequence {' '.join(seq)} does not mean task {task_id} "
+                         f"of {scene_name!r}: {getattr(r, 'reason', r)}")
+    return seq
 
 
 @runtime_checkable

@@ -25,6 +25,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from urllib.parse import urlparse
 
+from signvla.errors import SignVLAError
 from signvla.language.command import (
     ACTIONS,
     DIRECTIONS,
@@ -80,8 +81,11 @@ class LLMConfig:
         return base + "/v1/chat/completions"
 
 
-class LLMError(Exception):
-    """The endpoint failed (not the model's answer: that is judged separately)."""
+class LLMError(SignVLAError):
+    """The endpoint failed (not the model's answer: that is judged separately). The translator
+    turns it into a grammar fallback or a rejection; a caller of :meth:`LLMTranslator.chat`
+    gets it as a :class:`~signvla.errors.SignVLAError`, which the CLI prints without a
+    traceback."""
 
 
 def system_prompt(scene: Scene) -> str:

@@ -12,6 +12,10 @@ robot is always one of the scene's own strings.
   LIBERO's BDDL files; PROTOCOLS.md section 4 words a few of them differently, e.g. "open the
   middle layer of the drawer" - LIBERO's strings win). One task cannot be signed; it is listed
   with the reason.
+* ``libero_object``, ``libero_spatial`` and ``libero_10`` are the other real LIBERO suites, with
+  LIBERO's own ``task.language`` strings and task ids (a test compares them with the installed
+  LIBERO's task lists); tasks the 33 signs and fingerspelling cannot express carry the reason.
+  LIBERO-Spatial names its bowl by where it stands (``PICK BOWL ON S T O V E PUT ON PLATE``).
 * ``signs`` is an open scene: every object the 33 signs can name, no task list; commands are
   worded by :mod:`signvla.language.templates` and carry no task id.
 
@@ -21,7 +25,7 @@ two catalogs agree when that module is present.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from signvla.language.command import Command
 from signvla.vocab import GLOSS_KIND, GlossKind
@@ -33,11 +37,19 @@ class SceneObject:
 
     name: str  # as the instructions say it, lower case ("cream cheese", "bbq sauce")
     aliases: tuple[str, ...] = ()  # other accepted phrases ("bbq", "oj"), lower case
+    head_noun: str = ""  # the word that alone names it, if not the last one ("bowl" for "black
+    #   bowl on the stove"); "" = the last word
+    signing: str = ""  # the phrase glosses_for signs (one of name/aliases); "" = the name
 
     def __post_init__(self) -> None:
         for phrase in (self.name, *self.aliases):
             if not phrase or phrase != phrase.strip().lower() or "  " in phrase:
                 raise ValueError(f"object phrase {phrase!r} must be lower case, single-spaced")
+        if self.signing and self.signing not in (self.name, *self.aliases):
+            raise ValueError(f"signing phrase {self.signing!r} of {self.name!r} must be its name "
+                             f"or one of its aliases {self.aliases}")
+        if self.head_noun and self.head_noun not in self.name.split():
+            raise ValueError(f"head noun {self.head_noun!r} is not a word of {self.name!r}")
 
     @property
     def words(self) -> tuple[str, ...]:
@@ -45,8 +57,9 @@ class SceneObject:
 
     @property
     def head(self) -> str:
-        """The head noun (last word): ``CHEESE`` alone names the cream cheese when unique."""
-        return self.words[-1]
+        """The head noun (the last word unless ``head_noun`` says otherwise): ``CHEESE`` alone
+        names the cream cheese when unique."""
+        return self.head_noun or self.words[-1]
 
 
 @dataclass(frozen=True)
@@ -130,9 +143,10 @@ class Scene:
         """A shortest gloss sequence naming object ``name``: signs where the vocabulary has
         them, fingerspelled letters (one letter gloss each) for the other words."""
         out: list[str] = []
-        for w in self.object(name).words:
+        obj = self.object(name)
+        for w in (obj.signing or obj.name).split():
             g = w.upper()
-            if GLOSS_KIND.get(g) == GlossKind.OBJECT:
+            if GLOSS_KIND.get(g) in (GlossKind.OBJECT, GlossKind.RELATION):
                 out.append(g)
             else:
                 out.extend(ch for ch in g if ch.isalpha())
@@ -157,6 +171,12 @@ def _pp(task_id: int, obj: str) -> Task:
 def _put(task_id: int, obj: str, rel: str, target: str, text: str | None = None) -> Task:
     return Task(task_id, text or f"put the {obj} {rel} the {target}",
                 Command("put", obj, target=target, relation=rel))
+
+
+def _pp_on(task_id: int, obj: str) -> Task:
+    """LIBERO-Spatial's "pick up the <bowl> and place it on the plate"."""
+    return Task(task_id, f"pick up the {obj} and place it on the plate",
+                Command("pick_place", obj, target="plate", relation="on"))
 
 
 def _move(task_id: int, obj: str, direction: str) -> Task:
@@ -233,6 +253,85 @@ LIBERO_GOAL_SCENE = Scene(
     templated=False,
 )
 
+LIBERO_OBJECT_SCENE = replace(
+    OBJECT_SCENE, name="libero_object",
+    description="LIBERO-Object (real LIBERO's strings and task ids); 10 of 10 tasks signable")
+
+
+def _bowl(where: str, *aliases: str) -> SceneObject:
+    """A LIBERO-Spatial black bowl, named by where it stands; signed by its first alias."""
+    return SceneObject(f"black bowl {where}", aliases, head_noun="bowl", signing=aliases[0])
+
+
+_NO_NEXT_TO = "no sign for 'next to' (the vocabulary's relations are IN and ON)"
+LIBERO_SPATIAL_SCENE = Scene(
+    name="libero_spatial",
+    description="LIBERO-Spatial (real LIBERO's strings and task ids): the black bowl named by where "
+                "it stands; 5 of 10 tasks signable",
+    objects=(
+        SceneObject("plate"),
+        _bowl("on the cookie box", "bowl on cookie box", "bowl on the cookie box"),
+        _bowl("in the top drawer of the wooden cabinet", "bowl in drawer", "bowl in top drawer",
+              "bowl in the top drawer", "bowl in cabinet"),
+        _bowl("on the ramekin", "bowl on ramekin", "bowl on the ramekin"),
+        _bowl("on the stove", "bowl on stove", "bowl on the stove"),
+        _bowl("on the wooden cabinet", "bowl on cabinet", "bowl on wooden cabinet",
+              "bowl on the cabinet"),
+    ),
+    tasks=(
+        Task(0, "pick up the black bowl between the plate and the ramekin and place it on the plate",
+             None, unsignable="no sign for 'between' (the vocabulary's relations are IN and ON)"),
+        Task(1, "pick up the black bowl next to the ramekin and place it on the plate", None,
+             unsignable=_NO_NEXT_TO),
+        Task(2, "pick up the black bowl from table center and place it on the plate", None,
+             unsignable="no sign for 'from' or 'center': the bowl's place cannot be said"),
+        _pp_on(3, "black bowl on the cookie box"),
+        _pp_on(4, "black bowl in the top drawer of the wooden cabinet"),
+        _pp_on(5, "black bowl on the ramekin"),
+        Task(6, "pick up the black bowl next to the cookie box and place it on the plate", None,
+             unsignable=_NO_NEXT_TO),
+        _pp_on(7, "black bowl on the stove"),
+        Task(8, "pick up the black bowl next to the plate and place it on the plate", None,
+             unsignable=_NO_NEXT_TO),
+        _pp_on(9, "black bowl on the wooden cabinet"),
+    ),
+    templated=False,
+)
+
+_TWO_COMMANDS = "two commands in one task (the grammar reads one command per instruction)"
+_BOTH = "two objects at once: no sign for 'both ... and'"
+LIBERO_10_SCENE = Scene(
+    name="libero_10",
+    description="LIBERO-10 / LIBERO-Long (real LIBERO's strings and task ids): long-horizon "
+                "tasks; 1 of 10 signable",
+    objects=(
+        SceneObject("book"),
+        SceneObject("back compartment of the caddy", ("caddy", "back compartment"),
+                    head_noun="caddy", signing="caddy"),
+    ),
+    tasks=(
+        Task(0, "put both the alphabet soup and the tomato sauce in the basket", None,
+             unsignable=_BOTH),
+        Task(1, "put both the cream cheese box and the butter in the basket", None,
+             unsignable=_BOTH),
+        Task(2, "turn on the stove and put the moka pot on it", None, unsignable=_TWO_COMMANDS),
+        Task(3, "put the black bowl in the bottom drawer of the cabinet and close it", None,
+             unsignable=_TWO_COMMANDS + "; no CLOSE sign"),
+        Task(4, "put the white mug on the left plate and put the yellow and white mug on the "
+                "right plate", None, unsignable=_TWO_COMMANDS),
+        Task(5, "pick up the book and place it in the back compartment of the caddy",
+             Command("pick_place", "book", target="back compartment of the caddy", relation="in")),
+        Task(6, "put the white mug on the plate and put the chocolate pudding to the right of the "
+                "plate", None, unsignable=_TWO_COMMANDS),
+        Task(7, "put both the alphabet soup and the cream cheese box in the basket", None,
+             unsignable=_BOTH),
+        Task(8, "put both moka pots on the stove", None, unsignable=_BOTH),
+        Task(9, "put the yellow and white mug in the microwave and close it", None,
+             unsignable=_TWO_COMMANDS + "; no CLOSE sign"),
+    ),
+    templated=False,
+)
+
 SIGNS_SCENE = Scene(
     name="signs",
     description="Open scene: any well-formed command over the objects the 33 signs can name",
@@ -242,8 +341,9 @@ SIGNS_SCENE = Scene(
     open_world=True,
 )
 
-SCENES: dict[str, Scene] = {s.name: s for s in (OBJECT_SCENE, GOAL_SCENE, LIBERO_GOAL_SCENE,
-                                                 SIGNS_SCENE)}
+SCENES: dict[str, Scene] = {s.name: s for s in (
+    OBJECT_SCENE, GOAL_SCENE, LIBERO_OBJECT_SCENE, LIBERO_GOAL_SCENE, LIBERO_SPATIAL_SCENE,
+    LIBERO_10_SCENE, SIGNS_SCENE)}
 
 
 def get_scene(name: str) -> Scene:

@@ -12,6 +12,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from signvla.errors import SignVLAError
+
 ACTION_DIM = 7
 # LIBERO's no-op / wait action: no motion, gripper open. Also the safe hold on policy failure.
 NOOP_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float32)
@@ -35,9 +37,11 @@ class PolicyMetadata:
                 "extra": self.extra}
 
 
-class PolicyError(RuntimeError):
+class PolicyError(SignVLAError, RuntimeError):
     """A policy could not produce an action (server dead, timeout, bad reply). Callers hold the
-    robot still (:data:`NOOP_ACTION`) and report it."""
+    robot still (:data:`NOOP_ACTION`) and report it; a command that cannot go on without the
+    policy stops with the message (no traceback). Still a ``RuntimeError``, for callers that
+    caught it as one before it joined the :class:`~signvla.errors.SignVLAError` hierarchy."""
 
 
 @runtime_checkable

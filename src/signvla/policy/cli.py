@@ -1,9 +1,14 @@
-"""``signvla serve-policy``: serve any local policy over the GR00T, openpi or OpenVLA protocol.
+"""``signvla serve-policy``'s servers and run loop: any policy over the GR00T, openpi or OpenVLA
+protocol.
 
 So a real upstream client (GR00T's LIBERO eval, openpi's ``examples/libero/main.py``, an
 OpenVLA ``requests`` client) can drive a SignVLA policy, and so our own clients are tested end
-to end over real sockets. Binds 127.0.0.1 unless ``--host`` says otherwise; a non-loopback bind
-needs ``--api-token`` (or ``--insecure``).
+to end over real sockets. Served chunks have the length upstream clients expect
+(:func:`default_chunk`, or ``--chunk H``); a policy that returns fewer actions is padded by
+holding its last action (``serving.shape_chunk``), and our own clients execute only the policy's
+own actions (the servers announce them). Binds 127.0.0.1 unless ``--host`` says
+otherwise; a non-loopback bind
+needs ``--token`` (or ``--insecure``).
 """
 
 from __future__ import annotations
@@ -18,9 +23,24 @@ from typing import Any
 
 from signvla.console import info
 from signvla.errors import InputError
+from signvla.files import atomic_write_text
 
 PROTOCOLS = ("gr00t", "openpi", "openvla")
 DEFAULT_PORT = {"gr00t": 5555, "openpi": 8000, "openvla": 8000}
+# Served chunk length by default: GR00T's LIBERO clients take 16-step chunks; openpi's pi0 LIBERO
+# servers send 10 (its client executes replan_steps=5 and asserts at least that many); OpenVLA
+# answers exactly one action, OFT exactly 8 (its client queues NUM_ACTIONS_CHUNK=8).
+MIN_CHUNK = {"gr00t": 16, "openpi": 10}
+EXACT_CHUNK = {"openvla": 1, "oft": 8}
+
+
+def default_chunk(protocol: str, policy_horizon: int, openvla_variant: str = "openvla") -> int:
+    """The chunk length a served policy answers with unless ``--chunk`` says otherwise: the
+    protocol's exact length (OpenVLA 1, OFT 8), else the longer of the policy's own horizon and
+    what upstream clients of the protocol expect (GR00T 16, openpi 10)."""
+    if protocol == "openvla":
+        return EXACT_CHUNK[openvla_variant]
+    return max(int(policy_horizon), MIN_CHUNK[protocol])
 
 
 def add_serve_policy_args(p: argparse.ArgumentParser) -> None:
@@ -30,15 +50,27 @@ def add_serve_policy_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=None,
                    help="port (default: gr00t 5555, openpi/openvla 8000; 0 = any free port)")
-    p.add_argument("--api-token", default=None,
+    p.add_argument("--token", "--api-token", dest="api_token", default=None,
                    help="require this token (GR00T api_token; openpi/OpenVLA Authorization "
-                        "header); default $SIGNVLA_SERVE_TOKEN")
+                        "header); default $SIGNVLA_SERVE_TOKEN (--api-token: the old name)")
     p.add_argument("--insecure", action="store_true",
                    help="allow a non-loopback bind without a token (warns)")
     p.add_argument("--gr00t-api", default="n1.5", choices=("n1.5", "n1.6"),
                    help="GR00T message shapes to speak (flat N1.5 or N1.6 observation/options)")
     p.add_argument("--openvla-variant", default="openvla", choices=("openvla", "oft"),
                    help="OpenVLA: one (7,) action per call, or OFT's 8-step chunk + wrist + state")
+    p.add_argument("--gr00t-wire", default="npy", choices=("npy", "msgpack-numpy"),
+                   help="GR00T: wire form for replies to requests that carry no arrays, from "
+                        "peers not heard yet (requests with arrays are answered in their form)")
+    p.add_argument("--chunk", type=int, default=None, metavar="H",
+                   help="actions per served chunk (default: gr00t max(16, policy's), openpi "
+                        "max(10, policy's), openvla 1, oft 8; 0 = the policy's own); a shorter "
+                        "chunk is padded by holding its last action")
+    p.add_argument("--error-style", default="http", choices=("http", "upstream"),
+                   help="OpenVLA: answer /act failures with HTTP errors + {'error'} (default) or "
+                        "as deploy.py does (200 and the string \"error\")")
+    p.add_argument("--max-connections", type=int, default=64,
+                   help="open connections at once (HTTP/WebSocket); more are refused with 503")
     p.add_argument("--max-message-mb", type=float, default=64.0,
                    help="largest request accepted, in MiB (bigger ones get an error reply)")
     p.add_argument("--port-file", type=Path, default=None,
@@ -49,15 +81,23 @@ def add_serve_policy_args(p: argparse.ArgumentParser) -> None:
 
 def make_server(protocol: str, policy: Any, *, host: str = "127.0.0.1", port: int | None = None,
                 api_token: str | None = None, insecure: bool = False, gr00t_api: str = "n1.5",
-                openvla_variant: str = "openvla", max_message_bytes: int = 64 * 1024 * 1024):
-    """A (not yet started) server of ``protocol`` for ``policy``."""
+                openvla_variant: str = "openvla", max_message_bytes: int = 64 * 1024 * 1024,
+                chunk: int | None = None, error_style: str = "http", gr00t_wire: str = "npy",
+                limits: Any = None):
+    """A (not yet started) server of ``protocol`` for ``policy``; ``chunk`` None serves
+    :func:`default_chunk`, 0 the policy's own chunks."""
+    if protocol not in PROTOCOLS:
+        raise InputError(f"unknown protocol {protocol!r}; choose one of: {', '.join(PROTOCOLS)}")
+    if chunk is None:
+        chunk = default_chunk(protocol, policy.metadata.action_horizon, openvla_variant)
     kw: dict[str, Any] = {"api_token": api_token, "max_message_bytes": max_message_bytes,
-                          "allow_unauthenticated_remote": insecure}
+                          "allow_unauthenticated_remote": insecure, "chunk": chunk or None,
+                          "limits": limits}
     port = DEFAULT_PORT[protocol] if port is None else port
     if protocol == "gr00t":
         from signvla.policy.gr00t import Gr00tServer
 
-        return Gr00tServer(policy, host, port, api=gr00t_api, **kw)
+        return Gr00tServer(policy, host, port, api=gr00t_api, wire=gr00t_wire, **kw)
     if protocol == "openpi":
         from signvla.policy.openpi import OpenpiServer
 
@@ -65,40 +105,50 @@ def make_server(protocol: str, policy: Any, *, host: str = "127.0.0.1", port: in
     if protocol == "openvla":
         from signvla.policy.openvla import OpenvlaServer
 
-        return OpenvlaServer(policy, host, port, variant=openvla_variant, **kw)
+        return OpenvlaServer(policy, host, port, variant=openvla_variant,
+                             error_style=error_style, **kw)
     raise InputError(f"unknown protocol {protocol!r}; choose one of: {', '.join(PROTOCOLS)}")
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def cmd_serve_policy(args: argparse.Namespace) -> dict[str, Any]:
-    from signvla.policy.registry import make_policy
-
+def check_serve_policy_args(args: argparse.Namespace) -> None:
+    """Refuse bad options before a policy is built (loading one can take seconds)."""
     if args.max_message_mb <= 0:
         raise InputError(f"--max-message-mb must be > 0, got {args.max_message_mb!r}")
-    try:
-        policy = make_policy(args.policy)
-    except KeyError as exc:
-        raise InputError(str(exc.args[0])) from None
+    if args.chunk is not None and not 0 <= args.chunk <= 1024:
+        raise InputError(f"--chunk must be in 0..1024 (0 = the policy's own), got {args.chunk!r}")
+    if args.protocol == "openvla" and args.openvla_variant == "openvla" and args.chunk not in (
+            None, 0, 1):
+        raise InputError(f"--chunk {args.chunk}: OpenVLA answers one action per call; use "
+                         "--openvla-variant oft for chunks")
+    if args.max_connections < 1:
+        raise InputError(f"--max-connections must be >= 1, got {args.max_connections!r}")
+
+
+def serve_policy(args: argparse.Namespace, policy: Any) -> dict[str, Any]:
+    """Serve ``policy`` as ``signvla serve-policy`` says, until stopped; the run's summary.
+    (The command itself is registered by the rollout layer, whose registry also knows the
+    simulator's scripted expert.)"""
+    check_serve_policy_args(args)
     token = args.api_token or os.environ.get("SIGNVLA_SERVE_TOKEN") or None
+    from signvla.policy.serving import ServerLimits
+
     server = make_server(args.protocol, policy, host=args.host, port=args.port, api_token=token,
                          insecure=args.insecure, gr00t_api=args.gr00t_api,
                          openvla_variant=args.openvla_variant,
-                         max_message_bytes=int(args.max_message_mb * 1024 * 1024))
+                         max_message_bytes=int(args.max_message_mb * 1024 * 1024),
+                         chunk=args.chunk, error_style=args.error_style,
+                         gr00t_wire=args.gr00t_wire,
+                         limits=ServerLimits(max_connections=args.max_connections))
     try:
         server.start()
     except OSError as exc:
         raise InputError(f"cannot bind {args.protocol} server to {args.host}:{server.port}: {exc}") \
             from exc
     if args.port_file is not None:
-        _write_atomic(args.port_file, f"{server.port}\n")
+        atomic_write_text(args.port_file, f"{server.port}\n")
     info(f"serving policy {policy.metadata.name!r} over {args.protocol} at "
-         f"{args.host}:{server.port}" + (" (token required)" if token else ""))
+         f"{args.host}:{server.port}, {server.served_horizon}-action chunks"
+         + (" (token required)" if token else ""))
 
     def on_term(signum: int, frame: Any) -> None:
         server.stop(timeout_s=0)
@@ -118,41 +168,6 @@ def cmd_serve_policy(args: argparse.Namespace) -> dict[str, Any]:
             signal.signal(signal.SIGTERM, old)
         server.stop()
     return {"ok": True, "protocol": args.protocol, "policy": policy.metadata.name,
-            "host": args.host, "port": server.port, "requests": server.requests,
+            "host": args.host, "port": server.port, "chunk": server.served_horizon,
+            "requests": server.requests,
             "errors": server.errors, "served_s": round(time.monotonic() - t0, 3)}
-
-
-
-def _local_vla_cli():
-    """``(add, cmd)`` from :mod:`signvla.policy.local_vla` once it provides them, else None.
-    (The local VLA, issue 7 part 4, is another engineer's module; this keeps one entry point.)"""
-    try:
-        from signvla.policy import local_vla
-    except ImportError:
-        return None
-    add = getattr(local_vla, "add_train_policy_args", None)
-    cmd = getattr(local_vla, "cmd_train_policy", None)
-    return (add, cmd) if callable(add) and callable(cmd) else None
-
-
-def add_train_policy_args(p: argparse.ArgumentParser) -> None:
-    impl = _local_vla_cli()
-    if impl is not None:
-        impl[0](p)
-        return
-    p.epilog = ("Not built yet: the small local vision-language-action policy is issue 7 part 4. "
-                "Until then, drive the robot with scripted, or a GR00T/openpi/OpenVLA server "
-                "(docs/policies.md).")
-
-
-def cmd_train_policy(args: argparse.Namespace) -> dict[str, Any] | None:
-    """Trains the local VLA when :mod:`signvla.policy.local_vla` provides the command; until
-    then refuses clearly (the command stays registered so the CLI contract holds)."""
-    impl = _local_vla_cli()
-    if impl is not None:
-        return impl[1](args)
-    from signvla.errors import SignVLAError
-
-    raise SignVLAError("train-policy is not available yet: the small local VLA (issue 7 part 4) "
-                       "is not built. Use --policy scripted, or gr00t:// / openpi:// / openvla:// "
-                       "servers (see docs/policies.md).")

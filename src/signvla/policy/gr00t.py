@@ -6,6 +6,14 @@ per reply; no ``endpoint`` means ``get_action``; errors are ``{"error": msg}``. 
 flat observation and gets the flat action dict; N1.6 sends ``{"observation", "options"}`` (batch
 dims added) and gets ``[action, info]``.
 
+Variants read and spoken, both directions: the ``npy`` and ``msgpack-numpy`` wire forms
+(:mod:`signvla.policy.codec_gr00t`; our server answers in the form a request used, our client
+speaks the form of the server's first reply that carries one), and N1.5 ``robot.py``'s
+``RobotInferenceServer``, whose ``get_action`` takes ``data={"observations": obs, "config":
+cfg}`` (``video.*`` may be lists of JPEG bytes). Our client speaks it with ``api=n1.5-robot``, or
+switches to it by itself (once, then for good) when an auto-detected N1.5 server answers the flat
+form with ``"Missing required argument: observations"``.
+
 Unlike upstream's client, ours sets a receive timeout and re-creates the REQ socket after one
 (a REQ socket that missed its reply can never send again). A served policy may ask, through its
 modality config, for privileged simulator state (modality ``"privileged"``) and say it needs no
@@ -25,14 +33,26 @@ from signvla.policy import mapping as m
 from signvla.policy.base import Observation, Policy, PolicyError, PolicyMetadata, check_chunk
 from signvla.policy.codec_errors import CodecError
 from signvla.policy.codec_gr00t import ModalityConfig, WireModalityConfig
-from signvla.policy.remote import RemoteConfig
+from signvla.policy.remote import RemoteConfig, RemoteServerError, map_observation
 from signvla.policy.serving import UNAUTHORIZED, PolicyServerBase
 
 PRIVILEGED = "privileged"  # our extra modality: simulator state keys a served expert needs
+# our extra modality: delta_indices lists the actions of each served chunk that are the policy's
+# own (the rest hold its last action, see serving.shape_chunk); our client executes those
+REPLAN = "replan"
+# what service.py's EndpointHandler answers when get_action(observations, config) gets flat data
+ROBOT_MISSING_ARG = "Missing required argument: observations"
+APIS = ("n1.5", "n1.5-robot", "n1.6")
 
 
-class RemoteServerError(PolicyError):
-    """The server answered with its protocol's error reply."""
+class BadReplyError(PolicyError):
+    """The server answered, but its reply does not parse under the protocol (the message names
+    the reply): a configuration mismatch to fix, not a transient failure to wait out."""
+
+
+def _layout_api(api: str) -> str:
+    """Key layout of an api: robot.py's server is N1.5 shaped."""
+    return "n1.6" if api == "n1.6" else "n1.5"
 
 
 def libero_modality_config(*, api: str, horizon: int = m.GR00T_HORIZON, video: bool = True,
@@ -40,7 +60,7 @@ def libero_modality_config(*, api: str, horizon: int = m.GR00T_HORIZON, video: b
     """GR00T's LIBERO modality config. N1.5 lists keys with their modality prefix
     (``video.image``), N1.6 without (``image``)."""
     def keys(mod: str, names: tuple[str, ...]) -> tuple[str, ...]:
-        return tuple(f"{mod}.{n}" for n in names) if api == "n1.5" else names
+        return tuple(f"{mod}.{n}" for n in names) if _layout_api(api) == "n1.5" else names
 
     cfg = {}
     if video:
@@ -69,15 +89,18 @@ class Gr00tClient:
         self._sock = None
         self._modality: dict[str, ModalityConfig] | None = None
         self._api: str | None = None if self.config.api == "auto" else self.config.api
+        # wire form we speak: fixed by ?wire=, else learnt from the first reply that shows one
+        self._form: str | None = None if self.config.wire == "auto" else self.config.wire
         self.calls = 0
         self.timeouts = 0
+        self._replied = False  # until a first reply, calls wait only connect_timeout_s
 
     # -- transport -------------------------------------------------------------------------
     def _socket(self):
         if self._sock is None:
             zmq = self._zmq
             s = self._ctx.socket(zmq.REQ)
-            ms = int(self.config.timeout_s * 1000)
+            ms = int(self._wait_s() * 1000)
             s.setsockopt(zmq.RCVTIMEO, ms)
             s.setsockopt(zmq.SNDTIMEO, ms)
             s.setsockopt(zmq.LINGER, 0)
@@ -85,6 +108,13 @@ class Gr00tClient:
             s.connect(f"tcp://{self.host}:{self.port}")
             self._sock = s
         return self._sock
+
+    def _wait_s(self) -> float:
+        """ZMQ has no connect handshake, so a dead server shows only as a missing reply: wait
+        the (short) connect timeout for the first one, the full receive timeout after it."""
+        if self._replied:
+            return self.config.timeout_s
+        return min(self.config.timeout_s, self.config.connect_timeout_s)
 
     def _drop_socket(self) -> None:
         if self._sock is not None:
@@ -98,9 +128,11 @@ class Gr00tClient:
             request["data"] = data
         if self.config.token:
             request["api_token"] = self.config.token
-        payload = codec.packb(request, modality_json_as_string=self._api != "n1.6")
+        payload = codec.packb(request, modality_json_as_string=self._api != "n1.6",
+                              form=self._form or codec.NPY)
         sock = self._socket()
         self.calls += 1
+        waited = self._wait_s()
         try:
             sock.send(payload)
             reply = sock.recv()
@@ -108,16 +140,23 @@ class Gr00tClient:
             self.timeouts += 1
             self._drop_socket()  # a REQ socket that missed its reply is stuck for good
             raise PolicyError(f"{self.url}: no reply to {endpoint!r} within "
-                              f"{self.config.timeout_s:g}s (server down, hung or unreachable)") from exc
+                              f"{waited:g}s (server down, hung or unreachable)") from exc
         except self._zmq.ZMQError as exc:
             self._drop_socket()
             raise PolicyError(f"{self.url}: {endpoint!r} failed: {exc}") from exc
+        if not self._replied:
+            self._replied = True
+            sock.setsockopt(self._zmq.RCVTIMEO, int(self.config.timeout_s * 1000))
+            sock.setsockopt(self._zmq.SNDTIMEO, int(self.config.timeout_s * 1000))
         if reply == b"ERROR":  # N1.6 servers' raw failure reply
             raise RemoteServerError(f"{self.url}: server error on {endpoint!r} (raw 'ERROR' reply)")
         try:
-            response = codec.unpackb(reply, max_bytes=self.config.max_message_bytes)
+            response, form = codec.unpackb_form(reply, max_bytes=self.config.max_message_bytes)
         except CodecError as exc:
-            raise PolicyError(f"{self.url}: bad reply to {endpoint!r}: {exc}") from exc
+            raise BadReplyError(f"{self.url}: bad reply to {endpoint!r}: {exc}; the server "
+                                f"replied {reply[:300]!r}") from exc
+        if self._form is None and form is not None:
+            self._form = form
         if isinstance(response, dict) and "error" in response:
             raise RemoteServerError(f"{self.url}: server error on {endpoint!r}: {response['error']}")
         return response
@@ -130,14 +169,21 @@ class Gr00tClient:
             return False
         return isinstance(r, dict) and r.get("status") == "ok"
 
+    @property
+    def wire_form(self) -> str | None:
+        """The wire form spoken (None until a reply showed one and none was configured)."""
+        return self._form
+
     def get_modality_config(self) -> dict[str, ModalityConfig]:
         raw = self.call_endpoint("get_modality_config", requires_input=False)
         if not isinstance(raw, dict):
-            raise PolicyError(f"{self.url}: get_modality_config returned {type(raw).__name__}")
+            raise BadReplyError(f"{self.url}: get_modality_config returned "
+                                f"{type(raw).__name__}; the server replied {raw!r:.300}")
         try:
             cfg = {str(k): codec.modality_config(v) for k, v in raw.items()}
         except CodecError as exc:
-            raise PolicyError(f"{self.url}: bad modality config: {exc}") from exc
+            raise BadReplyError(f"{self.url}: bad modality config: {exc}; the server replied "
+                                f"{raw!r:.300}") from exc
         if self._api is None:
             as_string = [v.json_as_string for v in raw.values() if isinstance(v, WireModalityConfig)]
             prefixed = any(k.startswith(f"{mod}.") for mod, c in cfg.items()
@@ -159,13 +205,19 @@ class Gr00tClient:
         return self._api or "n1.5"
 
     def _ensure_config(self, required: bool = False) -> dict[str, ModalityConfig] | None:
+        """The server's modality config, fetched once. A server without the endpoint gets
+        LIBERO's layout; a reply that does not parse raises (:class:`BadReplyError`, naming
+        the reply) even from ``metadata``, never silently defaulting; only an unreachable
+        server leaves it unknown (``metadata.extra["config_known"]`` False) until it answers."""
         if self._modality is None:
             try:
                 self.get_modality_config()
             except RemoteServerError:
                 # A server without the endpoint: use LIBERO's layout for the chosen api.
                 self._api = self._api or "n1.5"
-                self._modality = libero_modality_config(api=self._api)
+                self._modality = libero_modality_config(api=_layout_api(self._api))
+            except BadReplyError:
+                raise
             except PolicyError:
                 if required:
                     raise
@@ -179,11 +231,12 @@ class Gr00tClient:
         horizon = len(cfg["action"].delta_indices) if "action" in cfg else m.GR00T_HORIZON
         priv = tuple(_strip(k, PRIVILEGED) for k in cfg[PRIVILEGED].modality_keys) \
             if PRIVILEGED in cfg else ()
+        own = len(cfg[REPLAN].delta_indices) if REPLAN in cfg else max(1, horizon)
         return PolicyMetadata(
             name=self.url, action_horizon=max(1, horizon),
             needs_images=("video" in cfg) if cfg else True, privileged_keys=priv,
             extra={"protocol": "gr00t", "api": self._api,
-                   "replan_steps": self.config.replan_steps or max(1, horizon),
+                   "replan_steps": self.config.replan_steps or own, "wire": self._form,
                    "config_known": bool(cfg)})
 
     def reset(self) -> None:
@@ -198,7 +251,7 @@ class Gr00tClient:
 
     def build_observation(self, obs: Observation, instruction: str) -> dict[str, Any]:
         cfg = self._ensure_config(required=True) or {}
-        batched = self.api == "n1.6"
+        batched = self.api == "n1.6"  # (n1.5-robot sends the flat N1.5 layout)
         video = tuple(_strip(k, "video") for k in cfg["video"].modality_keys) \
             if "video" in cfg else ()
         lang = cfg["language"].modality_keys[0] if "language" in cfg else m.GR00T_LANGUAGE_KEY
@@ -217,10 +270,7 @@ class Gr00tClient:
         return flat
 
     def infer(self, obs: Observation, instruction: str) -> np.ndarray:
-        try:
-            flat = self.build_observation(obs, instruction)
-        except InputError as exc:
-            raise PolicyError(f"{self.url}: cannot map the observation: {exc}") from exc
+        flat = map_observation(self.url, self.build_observation, obs, instruction)
         if self.api == "n1.6":
             reply = self.call_endpoint("get_action", {"observation": flat, "options": None})
             if not (isinstance(reply, (list, tuple)) and len(reply) == 2 and isinstance(reply[0], dict)):
@@ -228,7 +278,7 @@ class Gr00tClient:
                                   f"{type(reply).__name__}")
             action = reply[0]
         else:
-            action = self.call_endpoint("get_action", flat)
+            action = self._get_action_n15(flat)
             if not isinstance(action, dict):
                 raise PolicyError(f"{self.url}: get_action replied {type(action).__name__}, "
                                   "expected the action dict")
@@ -238,25 +288,49 @@ class Gr00tClient:
             raise PolicyError(f"{self.url}: {exc}") from exc
         return check_chunk(chunk, self.url)
 
+    def _get_action_n15(self, flat: dict[str, Any]) -> Any:
+        if self._api == "n1.5-robot":
+            return self.call_endpoint("get_action", {"observations": flat, "config": None})
+        try:
+            return self.call_endpoint("get_action", flat)
+        except RemoteServerError as exc:
+            # N1.5 robot.py's server: get_action(observations, config). Switch once, for good,
+            # unless the user pinned api=n1.5.
+            if self.config.api != "auto" or ROBOT_MISSING_ARG not in str(exc):
+                raise
+        self._api = "n1.5-robot"
+        return self.call_endpoint("get_action", {"observations": flat, "config": None})
+
     def close(self) -> None:
         self._drop_socket()
         self._ctx.term()
 
 
 class Gr00tServer(PolicyServerBase):
-    """Serves a local Policy as a GR00T policy server (REP socket), N1.5 or N1.6 shaped."""
+    """Serves a local Policy as a GR00T policy server, N1.5 or N1.6 shaped.
+
+    One ROUTER socket (REQ peers see a REP server), so replies can follow each peer: a request
+    that carries arrays or configs is answered in its wire form, one that carries none (ping,
+    get_modality_config) in the form that peer last used, else in ``wire``. ``get_action``
+    also takes N1.5 ``robot.py``'s ``{"observations", "config"}`` data, JPEG video lists too."""
 
     protocol = "gr00t"
+    MAX_PEERS_REMEMBERED = 4096  # wire forms kept per peer id (oldest forgotten first)
 
     def __init__(self, policy: Policy, host: str = "127.0.0.1", port: int = 5555, *,
-                 api: str = "n1.5", **kw: Any):
+                 api: str = "n1.5", wire: str = codec.NPY, **kw: Any):
         if api not in ("n1.5", "n1.6"):
             raise InputError(f"unknown GR00T api {api!r}; choose one of: n1.5, n1.6")
+        if wire not in codec.WIRE_FORMS:
+            raise InputError(f"unknown GR00T wire form {wire!r}; choose one of: "
+                             + ", ".join(codec.WIRE_FORMS))
         super().__init__(policy, host, port, **kw)
         self.api = api
+        self.wire = wire
         self._zmq = require("zmq", purpose="the GR00T server")
         self._ctx = None
         self._sock = None
+        self._peer_forms: dict[bytes, str] = {}
         self._endpoints = {"ping": (self._ping, False), "kill": (self._kill, False),
                            "get_action": (self._get_action, True),
                            "get_modality_config": (self._modality, False),
@@ -273,8 +347,10 @@ class Gr00tServer(PolicyServerBase):
 
     def _modality(self) -> dict[str, WireModalityConfig]:
         meta = self.policy.metadata
-        cfg = libero_modality_config(api=self.api, horizon=max(1, meta.action_horizon),
+        cfg = libero_modality_config(api=self.api, horizon=self.served_horizon,
                                      video=meta.needs_images, privileged=tuple(meta.privileged_keys))
+        if self.replan_steps < self.served_horizon:
+            cfg[REPLAN] = ModalityConfig(tuple(range(self.replan_steps)), ("action",))
         return {k: WireModalityConfig(v, self.api == "n1.5") for k, v in cfg.items()}
 
     def _reset(self, data: Any = None) -> dict[str, Any]:
@@ -284,43 +360,64 @@ class Gr00tServer(PolicyServerBase):
     def _get_action(self, data: Any) -> Any:
         if not isinstance(data, dict):
             raise InputError(f"get_action data must be a map, got {type(data).__name__}")
-        n16 = "observation" in data
-        flat = data["observation"] if n16 else data
+        robot = "observations" in data  # N1.5 robot.py: get_action(observations, config)
+        n16 = not robot and "observation" in data
+        flat = data["observations"] if robot else data["observation"] if n16 else data
         if not isinstance(flat, dict):
-            raise InputError("get_action 'observation' must be a map")
+            raise InputError(f"get_action {'observations' if robot else 'observation'!r} must be "
+                             "a map")
+        flat = {k: codec.decode_jpeg_video(v, str(k)) if isinstance(k, str)
+                and k.startswith("video.") and isinstance(v, (list, tuple)) else v
+                for k, v in flat.items()}
         obs, instruction = m.gr00t_to_libero_obs(flat)
         for k, v in flat.items():
             if isinstance(k, str) and k.startswith(PRIVILEGED + "."):
                 obs[k[len(PRIVILEGED) + 1:]] = v
-        chunk = check_chunk(self.call_policy("infer", obs, instruction), "served policy")
+        chunk = self.infer_chunk(obs, instruction)
         action = m.libero_to_gr00t_actions(chunk, batched=n16)
         return [action, {}] if n16 else action
 
     # -- loop ------------------------------------------------------------------------------
     def _bind(self) -> None:
         zmq = self._zmq
+        lim = self.limits
         self._ctx = zmq.Context()
-        s = self._ctx.socket(zmq.REP)
+        s = self._ctx.socket(zmq.ROUTER)
         s.setsockopt(zmq.LINGER, 0)
         # Hard cap well above the soft limit: oversize-but-sane requests still get an error
         # reply; absurd ones are dropped by ZeroMQ before we hold them in memory.
         s.setsockopt(zmq.MAXMSGSIZE, 4 * self.max_message_bytes)
-        if self.port == 0:
-            s.bind(f"tcp://{self.host}:*")
-        else:
-            s.bind(f"tcp://{self.host}:{self.port}")
+        # a peer that opens TCP but never completes the ZMTP greeting is dropped...
+        s.setsockopt(zmq.HANDSHAKE_IVL, int(lim.header_timeout_s * 1000))
+        # ...and one that stops answering pings (stalled mid-message, or gone) too
+        s.setsockopt(zmq.HEARTBEAT_IVL, int(min(lim.body_timeout_s, 5.0) * 1000))
+        s.setsockopt(zmq.HEARTBEAT_TIMEOUT, int(lim.body_timeout_s * 1000))
+        try:
+            if self.port == 0:
+                s.bind(f"tcp://{self.host}:*")
+            else:
+                s.bind(f"tcp://{self.host}:{self.port}")
+        except zmq.ZMQError as exc:  # a busy port reads like the other servers' OSError
+            s.close(linger=0)
+            self._ctx.term()
+            raise OSError(exc.errno, str(exc)) from None
         self.port = int(s.getsockopt_string(zmq.LAST_ENDPOINT).rsplit(":", 1)[1])
         self._sock = s
 
-    def handle(self, message: bytes) -> bytes:
+    def handle(self, message: bytes, peer: bytes | None = None) -> bytes:
         """One request's bytes -> the reply's bytes (never raises)."""
         self.requests += 1
         as_string = self.api == "n1.5"
+        form = self._peer_forms.get(peer, self.wire) if peer is not None else self.wire
         try:
             if len(message) > self.max_message_bytes:
                 raise InputError(f"request of {len(message)} bytes exceeds the server's limit of "
                                  f"{self.max_message_bytes} bytes")
-            request = codec.unpackb(message, max_bytes=self.max_message_bytes)
+            request, spoken = codec.unpackb_form(message, max_bytes=self.max_message_bytes)
+            if spoken is not None:
+                form = spoken
+                if peer is not None:
+                    self._remember(peer, spoken)
             if not isinstance(request, dict):
                 raise InputError(f"request must be a map, got {type(request).__name__}")
             if not self.token_ok(request.get("api_token")):
@@ -331,10 +428,17 @@ class Gr00tServer(PolicyServerBase):
                 raise InputError(f"Unknown endpoint: {endpoint}")
             fn, takes_input = self._endpoints[endpoint]
             result = fn(request.get("data", {})) if takes_input else fn()
-            return codec.packb(result, modality_json_as_string=as_string)
+            return codec.packb(result, modality_json_as_string=as_string, form=form)
         except Exception as exc:  # upstream replies {"error": str(e)} and keeps serving
             self.errors += 1
             return codec.packb({"error": str(exc) or type(exc).__name__})
+
+    def _remember(self, peer: bytes, form: str) -> None:
+        forms = self._peer_forms
+        forms.pop(peer, None)
+        forms[peer] = form
+        while len(forms) > self.MAX_PEERS_REMEMBERED:
+            forms.pop(next(iter(forms)))
 
     def _serve(self) -> None:
         zmq = self._zmq
@@ -344,10 +448,16 @@ class Gr00tServer(PolicyServerBase):
             if not poller.poll(100):
                 continue
             try:
-                message = self._sock.recv(zmq.NOBLOCK)
+                frames = self._sock.recv_multipart(zmq.NOBLOCK)
             except zmq.Again:
                 continue
-            self._sock.send(self.handle(message))
+            # REQ peers send [id, b"", body]; anything else has no REQ envelope to answer
+            if len(frames) != 3 or frames[1] != b"":
+                self.requests += 1
+                self.errors += 1
+                continue
+            peer, _, body = frames
+            self._sock.send_multipart([peer, b"", self.handle(body, peer)])
 
     def _close(self) -> None:
         if self._sock is not None:

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from signvla.errors import InputError
+from signvla.policy.orientation import to_policy
 
 AGENT_IMAGE = "agentview_image"
 WRIST_IMAGE = "robot0_eye_in_hand_image"
@@ -45,9 +46,7 @@ def axisangle2quat(vec: np.ndarray) -> np.ndarray:
     return np.concatenate([axis * math.sin(angle / 2.0), [math.cos(angle / 2.0)]])
 
 
-def rotate180(img: np.ndarray) -> np.ndarray:
-    """``img[::-1, ::-1]``, contiguous (LIBERO's eval scripts do this before sending)."""
-    return np.ascontiguousarray(np.asarray(img)[::-1, ::-1])
+rotate180 = to_policy  # LIBERO's eval scripts rotate every image so before sending
 
 
 def resize_with_pad(img: np.ndarray, height: int, width: int) -> np.ndarray:
@@ -334,9 +333,21 @@ def _pattern(key: str):
 def privileged_values(obs: dict[str, Any], keys: tuple[str, ...] | list[str]) -> dict[str, Any]:
     """The observation entries a policy declared in ``privileged_keys``. A key may be a pattern
     with a ``<placeholder>`` (the scripted expert declares ``<object>_pos``): every observation
-    key it matches is sent. Lists become arrays; image-sized uint8 arrays are never included."""
+    key it matches is sent. A key ending in ``?`` is optional: it is sent where the environment
+    has it and missed silently where not (the one expert of every world asks for real
+    LIBERO's ``<object>_bbox?``, which the tabletop suites do not have). Lists become arrays;
+    image-sized uint8 arrays are never included."""
     out: dict[str, Any] = {}
     for key in keys:
+        if key.endswith("?"):
+            core = key[:-1]
+            rx = _pattern(core) if "<" in core and ">" in core else None
+            for k in obs:
+                if isinstance(k, str) and (rx.match(k) if rx is not None else k == core):
+                    v = np.asarray(obs[k]) if isinstance(obs[k], (list, tuple)) else obs[k]
+                    if not (isinstance(v, np.ndarray) and v.dtype == np.uint8 and v.ndim >= 2):
+                        out[k] = v
+            continue
         if "<" in key and ">" in key:
             rx = _pattern(key)
             hits = [k for k in obs if isinstance(k, str) and rx.match(k)]

@@ -11,6 +11,11 @@ Our client is built on the same ``websockets`` sync client and options the offic
 ``openpi-client`` uses, plus what it lacks: a receive timeout, a reconnect on the next call
 after any failure, and bounded message sizes. The official client drives our server in the
 conformance tests.
+
+Our server bounds each connection (``serving.ServerLimits``): the opening handshake must finish
+within ``header_timeout_s``, a peer must answer keepalive pings within ``body_timeout_s`` (one
+stalled half-way through a frame cannot, and is closed), and beyond ``max_connections`` open
+connections the upgrade is refused with 503.
 """
 
 from __future__ import annotations
@@ -27,16 +32,12 @@ from signvla.policy import codec_openpi as codec
 from signvla.policy import mapping as m
 from signvla.policy.base import Observation, Policy, PolicyError, PolicyMetadata, check_chunk
 from signvla.policy.codec_errors import CodecError
-from signvla.policy.remote import RemoteConfig
+from signvla.policy.remote import RemoteConfig, RemoteServerError, map_observation
 from signvla.policy.serving import UNAUTHORIZED, PolicyServerBase
 
 META_NS = "signvla"  # our namespace inside the metadata frame (upstream servers send {} or theirs)
 PRIVILEGED_PREFIX = "privileged/"
 DEFAULT_HORIZON = 10  # pi0/pi0-FAST LIBERO checkpoints predict 10-step chunks
-
-
-class RemoteServerError(PolicyError):
-    """The server sent its error reply (a TEXT traceback, then close 1011)."""
 
 
 def _auth_header(token: str | None) -> dict[str, str] | None:
@@ -163,7 +164,8 @@ class OpenpiClient:
             needs_images=bool(ours.get("needs_images", True)),
             privileged_keys=tuple(str(k) for k in ours.get("privileged_keys", ()) or ()),
             extra={"protocol": "openpi",
-                   "replan_steps": self.config.replan_steps or m.OPENPI_REPLAN_STEPS,
+                   "replan_steps": self.config.replan_steps or int(ours.get("replan_steps")
+                                                                   or m.OPENPI_REPLAN_STEPS),
                    "server_metadata": {k: v for k, v in (self.server_metadata or {}).items()
                                        if isinstance(v, (str, int, float, bool))}})
 
@@ -185,10 +187,7 @@ class OpenpiClient:
         return out
 
     def infer(self, obs: Observation, instruction: str) -> np.ndarray:
-        try:
-            element = self.build_observation(obs, instruction)
-        except InputError as exc:
-            raise PolicyError(f"{self.url}: cannot map the observation: {exc}") from exc
+        element = map_observation(self.url, self.build_observation, obs, instruction)
         result = self.call(element)
         if "actions" not in result:
             raise PolicyError(f"{self.url}: reply lacks 'actions' (keys: {sorted(map(str, result))})")
@@ -208,10 +207,13 @@ class OpenpiServer(PolicyServerBase):
         require("websockets.sync.server", extra="remote")
         self._server = None
         self._conns: set = set()
+        self.refused = 0  # upgrades refused over max_connections
 
     def metadata_frame(self) -> dict[str, Any]:
         meta = self.policy.metadata
-        return {META_NS: {"policy": meta.name, "action_horizon": int(meta.action_horizon),
+        # replan_steps only when chunks are padded: otherwise clients keep openpi's own advice
+        own = {"replan_steps": self.replan_steps} if self.replan_steps < self.served_horizon else {}
+        return {META_NS: {"policy": meta.name, "action_horizon": self.served_horizon, **own,
                           "needs_images": bool(meta.needs_images),
                           "privileged_keys": list(meta.privileged_keys), "ctrl": True}}
 
@@ -220,6 +222,10 @@ class OpenpiServer(PolicyServerBase):
 
         if request.path == "/healthz":
             return connection.respond(http.HTTPStatus.OK, "OK\n")
+        if len(self._conns) >= self.limits.max_connections:
+            self.refused += 1
+            return connection.respond(http.HTTPStatus.SERVICE_UNAVAILABLE,
+                                      "too many open connections\n")
         if self.api_token is not None:
             auth = request.headers.get("Authorization", "")
             token = auth.split(" ", 1)[1] if " " in auth else None
@@ -236,7 +242,7 @@ class OpenpiServer(PolicyServerBase):
             if isinstance(k, str) and k.startswith(PRIVILEGED_PREFIX):
                 libero[k[len(PRIVILEGED_PREFIX):]] = v
         t0 = time.monotonic()
-        chunk = check_chunk(self.call_policy("infer", libero, prompt), "served policy")
+        chunk = self.infer_chunk(libero, prompt)
         return {"actions": chunk.astype(np.float32),
                 "policy_timing": {"infer_ms": (time.monotonic() - t0) * 1000}}
 
@@ -293,9 +299,13 @@ class OpenpiServer(PolicyServerBase):
     def _bind(self) -> None:
         from websockets.sync.server import serve
 
+        lim = self.limits
         self._server = serve(self._handler, self.host, self.port, compression=None,
                              max_size=4 * self.max_message_bytes,
-                             process_request=self._process_request)
+                             process_request=self._process_request,
+                             open_timeout=lim.header_timeout_s,
+                             ping_interval=min(lim.body_timeout_s, 5.0),
+                             ping_timeout=lim.body_timeout_s)
         self.port = int(self._server.socket.getsockname()[1])
 
     def _serve(self) -> None:

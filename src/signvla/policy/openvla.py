@@ -9,7 +9,13 @@ carries the payload double-encoded and gets a double-encoded reply. Our servers 
 which upstream servers ignore) and ``POST /reset``; against upstream (404) the client defaults. On failure upstream replies
 the JSON string ``"error"`` with status 200: our client treats that as an error, and our server
 answers real HTTP errors (400 malformed, 401 token, 404 path, 413 too large, 422 missing
-fields, 500 policy failure) with a JSON ``{"error": ...}`` body, and keeps serving.
+fields, 500 policy failure) with a JSON ``{"error": ...}`` body, and keeps serving;
+``error_style="upstream"`` answers /act failures as upstream does (200, the string ``"error"``)
+for clients that expect it. Each connection is bounded (``serving.ServerLimits``): the request
+line and headers must arrive within ``header_timeout_s`` of the first byte, an announced body
+within ``body_timeout_s`` (a stalled body gets 408 and the connection closed), an idle
+keep-alive connection is closed after ``idle_timeout_s``, and connections beyond
+``max_connections`` get 503.
 """
 
 from __future__ import annotations
@@ -17,6 +23,8 @@ from __future__ import annotations
 import http.client
 import json
 import socket
+import threading
+import time
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
@@ -28,14 +36,11 @@ from signvla.policy import codec_jsonnumpy as codec
 from signvla.policy import mapping as m
 from signvla.policy.base import Observation, Policy, PolicyError, PolicyMetadata, check_chunk
 from signvla.policy.codec_errors import CodecError
-from signvla.policy.remote import RemoteConfig
+from signvla.policy.remote import RemoteConfig, RemoteServerError, map_observation
 from signvla.policy.serving import UNAUTHORIZED, PolicyServerBase
 
 OFT_HORIZON = 8  # OpenVLA-OFT's LIBERO action chunk
-
-
-class RemoteServerError(PolicyError):
-    """The server answered an HTTP error or upstream's ``"error"`` string."""
+ERROR_STYLES = ("http", "upstream")  # ours (HTTP status + {"error"}) / deploy.py's 200 "error"
 
 
 class OpenvlaClient:
@@ -100,12 +105,14 @@ class OpenvlaClient:
     def metadata(self) -> PolicyMetadata:
         meta = self.server_metadata()
         h = OFT_HORIZON if self.oft else 1
+        horizon = int(meta.get("action_horizon", h))
         return PolicyMetadata(
-            name=self.url, action_horizon=int(meta.get("action_horizon", h)),
+            name=self.url, action_horizon=horizon,
             needs_images=bool(meta.get("needs_images", True)),
             privileged_keys=tuple(meta.get("privileged_keys", ()) or ()),
             extra={"protocol": "openvla", "variant": self.config.variant,
-                   "replan_steps": self.config.replan_steps or h,
+                   "replan_steps": self.config.replan_steps or int(meta.get("replan_steps")
+                                                                   or horizon),
                    "prompt_template": m.openvla_prompt("{instruction}")})
 
     def reset(self) -> None:
@@ -145,16 +152,52 @@ class OpenvlaClient:
         return reply
 
     def infer(self, obs: Observation, instruction: str) -> np.ndarray:
-        try:
-            body = self.build_body(obs, instruction)
-        except InputError as exc:
-            raise PolicyError(f"{self.url}: cannot map the observation: {exc}") from exc
+        body = map_observation(self.url, self.build_body, obs, instruction)
         reply = self.act_raw(body)
         try:
             chunk = m.openvla_to_libero_actions(reply)
         except InputError as exc:
             raise PolicyError(f"{self.url}: {exc}") from exc
         return check_chunk(chunk, self.url)
+
+
+class _DeadlineReader:
+    """The connection's buffered reader, but every read must finish by ``deadline``
+    (``time.monotonic()``): per-recv socket timeouts alone let a client that trickles one byte
+    at a time hold a connection forever. Raises ``TimeoutError`` past the deadline."""
+
+    def __init__(self, raw, sock: socket.socket, deadline: float):
+        self.raw, self.sock, self.deadline = raw, sock, deadline
+
+    def _arm(self) -> None:
+        left = self.deadline - time.monotonic()
+        if left <= 0:
+            raise TimeoutError("request not received in time")
+        self.sock.settimeout(left)
+
+    def readline(self, limit: int = -1) -> bytes:
+        out = bytearray()
+        while limit < 0 or len(out) < limit:
+            self._arm()
+            buf = self.raw.peek(1)
+            if not buf:
+                break
+            want = len(buf) if limit < 0 else min(len(buf), limit - len(out))
+            nl = buf.find(b"\n", 0, want)
+            out += self.raw.read(nl + 1 if nl >= 0 else want)
+            if nl >= 0:
+                break
+        return bytes(out)
+
+    def read(self, n: int) -> bytes:
+        out = bytearray()
+        while len(out) < n:
+            self._arm()
+            chunk = self.raw.read1(n - len(out))
+            if not chunk:
+                break
+            out += chunk
+        return bytes(out)
 
 
 class _Handler(BaseHTTPRequestHandler):
@@ -170,6 +213,41 @@ class _Handler(BaseHTTPRequestHandler):
         # headers and body go out in two writes: without TCP_NODELAY, Nagle + delayed ACK add
         # ~40 ms to every keep-alive reply on loopback (measured in bench_protocols.py)
         self.connection.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._buffered = self.rfile
+
+    def handle_one_request(self) -> None:
+        """Wait (idle timeout) for a request's first byte, then give the request line and
+        headers until the header deadline; ``do_POST`` moves the deadline for the body."""
+        lim = self.owner.limits
+        self.rfile = self._buffered
+        try:
+            self.connection.settimeout(lim.idle_timeout_s)
+            if not self._buffered.peek(1):
+                self.close_connection = True
+                return
+        except OSError:  # (TimeoutError is one) idle too long, or reset
+            self.close_connection = True
+            return
+        self.rfile = _DeadlineReader(self._buffered, self.connection,
+                                     time.monotonic() + lim.header_timeout_s)
+        super().handle_one_request()
+
+    def _read_body(self, length: int) -> bytes | None:
+        """The announced body, or None after answering 408 (stalled) / closing (truncated)."""
+        self.rfile.deadline = time.monotonic() + self.owner.limits.body_timeout_s
+        try:
+            raw: bytes | None = self.rfile.read(length)
+        except OSError:  # TimeoutError included
+            raw = None
+        if raw is None or len(raw) < length:
+            self.close_connection = True
+            if raw is None:
+                self.owner.timeouts += 1
+                self._error(HTTPStatus.REQUEST_TIMEOUT,
+                            f"body of {length} bytes not received within "
+                            f"{self.owner.limits.body_timeout_s:g}s")
+            return None
+        return raw
 
     def _reply(self, status: int, payload: Any, *, raw: str | None = None) -> None:
         body = (raw if raw is not None else codec.dumps(payload)).encode()
@@ -181,7 +259,14 @@ class _Handler(BaseHTTPRequestHandler):
 
     def _error(self, status: int, msg: str) -> None:
         self.owner.errors += 1
-        self._reply(status, {"error": msg})
+        if (self.owner.error_style == "upstream" and self.path == "/act"
+                and status in (400, 422, 500)):
+            self._reply(200, None, raw='"error"')  # deploy.py's reply to any failure
+            return
+        try:
+            self._reply(status, {"error": msg})
+        except OSError:  # the peer is gone (e.g. after a stalled body)
+            self.close_connection = True
 
     def _authorized(self) -> bool:
         if self.owner.api_token is None:
@@ -224,7 +309,9 @@ class _Handler(BaseHTTPRequestHandler):
                         f"body of {length} bytes exceeds the server's limit of "
                         f"{self.owner.max_message_bytes} bytes")
             return
-        raw = self.rfile.read(length)
+        raw = self._read_body(length)
+        if raw is None:
+            return
         if self.path == "/reset":
             try:
                 self.owner.call_policy("reset")
@@ -255,7 +342,7 @@ class _Handler(BaseHTTPRequestHandler):
             self._error(HTTPStatus.UNPROCESSABLE_ENTITY, str(exc))
             return
         try:
-            chunk = check_chunk(self.owner.call_policy("infer", obs, instruction), "served policy")
+            chunk = self.owner.infer_chunk(obs, instruction)
         except Exception as exc:
             self._error(HTTPStatus.INTERNAL_SERVER_ERROR, self.owner.error_text(exc))
             return
@@ -270,7 +357,8 @@ class _Handler(BaseHTTPRequestHandler):
         except ValueError:
             n = 0
         if 0 < n <= self.owner.max_message_bytes:
-            self.rfile.read(n)
+            if self._read_body(n) is None:
+                return
         elif n:
             self.close_connection = True
 
@@ -281,25 +369,36 @@ class OpenvlaServer(PolicyServerBase):
     protocol = "openvla"
 
     def __init__(self, policy: Policy, host: str = "127.0.0.1", port: int = 8000, *,
-                 variant: str = "openvla", **kw: Any):
+                 variant: str = "openvla", error_style: str = "http", **kw: Any):
         if variant not in ("openvla", "oft"):
             raise InputError(f"unknown OpenVLA variant {variant!r}; choose one of: openvla, oft")
+        if error_style not in ERROR_STYLES:
+            raise InputError(f"unknown error style {error_style!r}; choose one of: "
+                             + ", ".join(ERROR_STYLES))
         super().__init__(policy, host, port, **kw)
+        if variant != "oft" and self.chunk not in (None, 1):
+            raise InputError(f"OpenVLA (variant openvla) answers one action per call; chunk "
+                             f"{self.chunk} needs --openvla-variant oft")
         self.oft = variant == "oft"
         self.variant = variant
+        self.error_style = error_style
+        self.timeouts = 0  # bodies not received within the body timeout
+        self.refused = 0  # connections refused over max_connections
         self._httpd: ThreadingHTTPServer | None = None
 
     def metadata_json(self) -> dict[str, Any]:
         meta = self.policy.metadata
         return {"policy": meta.name, "variant": self.variant,
-                "action_horizon": int(meta.action_horizon) if self.oft else 1,
+                "action_horizon": self.served_horizon if self.oft else 1,
+                "replan_steps": self.replan_steps if self.oft else 1,
                 "needs_images": bool(meta.needs_images),
                 "privileged_keys": list(meta.privileged_keys), "reset": True,
                 "wants_state": True}
 
     def _bind(self) -> None:
         handler = type("Handler", (_Handler,), {"owner": self})
-        self._httpd = ThreadingHTTPServer((self.host, self.port), handler)
+        self._httpd = _LimitedHTTPServer((self.host, self.port), handler)
+        self._httpd.owner = self
         self._httpd.daemon_threads = True
         self.port = int(self._httpd.server_address[1])
 
@@ -313,3 +412,39 @@ class OpenvlaServer(PolicyServerBase):
     def _close(self) -> None:
         if self._httpd is not None:
             self._httpd.server_close()
+
+
+_BUSY = b'{"error": "too many open connections"}'
+
+
+class _LimitedHTTPServer(ThreadingHTTPServer):
+    """A thread per connection, at most ``owner.limits.max_connections`` at once."""
+
+    owner: OpenvlaServer
+
+    def __init__(self, *a: Any, **kw: Any):
+        super().__init__(*a, **kw)
+        self._active = 0
+        self._active_lock = threading.Lock()
+
+    def verify_request(self, request: socket.socket, client_address: Any) -> bool:
+        with self._active_lock:
+            if self._active < self.owner.limits.max_connections:
+                self._active += 1
+                return True
+        self.owner.refused += 1
+        try:
+            request.settimeout(1.0)
+            request.sendall(b"HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json"
+                            b"\r\nContent-Length: %d\r\nConnection: close\r\n\r\n%s"
+                            % (len(_BUSY), _BUSY))
+        except OSError:
+            pass
+        return False
+
+    def process_request_thread(self, request: socket.socket, client_address: Any) -> None:
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            with self._active_lock:
+                self._active -= 1

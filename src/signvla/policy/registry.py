@@ -1,9 +1,10 @@
-"""Policy names -> policies, so every command takes the same ``--policy NAME``.
+"""Policy names -> the policy stage's own policies.
 
-Plain names (``scripted``) come from :data:`POLICIES`; ``SCHEME://...`` / ``SCHEME:...`` names
-from :data:`SCHEMES` (``gr00t://HOST:PORT``, ``openpi://HOST:PORT``, ``openvla://HOST:PORT``;
-``local:PATH`` once the local VLA lands). Shared by the simulation and policy engineers: add
-entries, don't reorder.
+Plain names come from :data:`POLICIES`; ``SCHEME://...`` / ``SCHEME:...`` names from
+:data:`SCHEMES` (``gr00t://HOST:PORT``, ``openpi://HOST:PORT``, ``openvla://HOST:PORT``,
+``local:PATH``). The scripted expert reads privileged simulator state, so it belongs to the
+simulator stage; :mod:`signvla.rollout.policies` joins both into the one registry every
+command's ``--policy NAME`` uses.
 """
 
 from __future__ import annotations
@@ -12,12 +13,6 @@ from collections.abc import Callable
 from typing import Any
 
 from signvla.policy.base import Policy
-
-
-def _scripted(name: str, **kw: Any) -> Policy:
-    from signvla.policy.scripted import ScriptedPolicy
-
-    return ScriptedPolicy(**kw)
 
 
 def _echo(name: str, **kw: Any) -> Policy:
@@ -58,7 +53,6 @@ def _local(name: str, **kw: Any) -> Policy:
 
 # name -> factory(name, **options)
 POLICIES: dict[str, Callable[..., Policy]] = {
-    "scripted": _scripted,
     "echo": _echo,  # diagnostic: reflects its observation (wiring checks), not a controller
 }
 # scheme (before "://" or ":") -> factory(full name, **options)
@@ -76,7 +70,8 @@ def policy_names() -> list[str]:
 
 
 def make_policy(name: str, **options: Any) -> Policy:
-    """The policy called ``name``; a bad name's error lists the choices."""
+    """The policy-stage policy called ``name``; a bad name's error lists the choices (commands
+    use :func:`signvla.rollout.policies.make_policy`, which also knows ``scripted``)."""
     if name in POLICIES:
         return POLICIES[name](name, **options)
     scheme = name.split(":", 1)[0].lower() if ":" in name else None

@@ -10,14 +10,35 @@ from __future__ import annotations
 
 import os
 import socket
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 from typing import Any
 from urllib.parse import parse_qsl, urlsplit
 
 from signvla.errors import InputError
+from signvla.policy.base import Observation, PolicyError
 
 DEFAULT_PORTS = {"gr00t": 5555, "openpi": 8000, "openvla": 8000}
 TOKEN_ENV = "SIGNVLA_API_TOKEN"
+
+
+class RemoteServerError(PolicyError):
+    """The server answered with its protocol's error reply: GR00T's ``{"error": ...}`` (or a
+    raw ``ERROR``), openpi's TEXT traceback before close 1011, an OpenVLA HTTP error or
+    upstream's ``"error"`` string. One class for all protocols, so callers (the robot
+    controller, ``signvla doctor``) tell "the server refused" from "the server is gone"
+    without knowing the protocol."""
+
+
+def map_observation(url: str, build: Callable[[Observation, str], Any], obs: Observation,
+                    instruction: str) -> Any:
+    """``build(obs, instruction)``, the client's wire message; a LIBERO observation that does not
+    map (a missing camera, a wrong shape) is a ``PolicyError`` naming the server, so the episode
+    loop holds the robot still instead of crashing."""
+    try:
+        return build(obs, instruction)
+    except InputError as exc:
+        raise PolicyError(f"{url}: cannot map the observation: {exc}") from exc
 
 
 @dataclass(frozen=True)
@@ -27,7 +48,8 @@ class RemoteConfig:
     timeout_s: float = 30.0  # receive timeout per call; a dead/hung server fails within this
     connect_timeout_s: float = 10.0  # opening a connection (WebSocket/HTTP handshake)
     api_token: str | None = None  # GR00T api_token / openpi+OpenVLA Authorization header
-    api: str = "auto"  # GR00T only: "n1.5", "n1.6", or "auto" (from get_modality_config)
+    api: str = "auto"  # GR00T only: n1.5, n1.5-robot, n1.6, or auto (from the server's replies)
+    wire: str = "auto"  # GR00T only: npy, msgpack-numpy, or auto (the form of the server's replies)
     replan_steps: int | None = None  # actions to execute per chunk (None: protocol default)
     max_message_bytes: int = 64 * 1024 * 1024  # refuse replies larger than this
     resize: int = 224  # openpi/OpenVLA image side after resize-with-pad
@@ -39,8 +61,12 @@ class RemoteConfig:
             raise InputError(f"timeout_s must be > 0, got {self.timeout_s!r}")
         if not self.connect_timeout_s > 0:
             raise InputError(f"connect_timeout_s must be > 0, got {self.connect_timeout_s!r}")
-        if self.api not in ("auto", "n1.5", "n1.6"):
-            raise InputError(f"unknown GR00T api {self.api!r}; choose one of: auto, n1.5, n1.6")
+        if self.api not in ("auto", "n1.5", "n1.5-robot", "n1.6"):
+            raise InputError(f"unknown GR00T api {self.api!r}; choose one of: auto, n1.5, "
+                             "n1.5-robot, n1.6")
+        if self.wire not in ("auto", "npy", "msgpack-numpy"):
+            raise InputError(f"unknown GR00T wire form {self.wire!r}; choose one of: auto, npy, "
+                             "msgpack-numpy")
         if self.replan_steps is not None and self.replan_steps < 1:
             raise InputError(f"replan_steps must be >= 1, got {self.replan_steps!r}")
         if self.max_message_bytes < 1024:

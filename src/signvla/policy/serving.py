@@ -1,7 +1,17 @@
-"""What every protocol server shares: a policy behind a lock, a bind policy, a thread, counters.
+"""What every protocol server shares: a policy behind a lock, a bind policy, a thread, counters,
+read limits and the served chunk length.
 
 Servers bind 127.0.0.1 unless told otherwise, and refuse a non-loopback bind without an API
 token unless the caller explicitly allows it (then they warn): a policy server moves a robot.
+
+Every server bounds what one peer can hold (:class:`ServerLimits`): a peer gets
+``header_timeout_s`` from its first byte to the end of a request's headers (HTTP request line,
+WebSocket handshake, ZeroMQ greeting), ``body_timeout_s`` to deliver a body it announced (HTTP
+Content-Length; WebSocket and ZeroMQ peers must answer keepalive pings within it, which a peer
+stalled half-way through a frame cannot), ``idle_timeout_s`` between keep-alive requests, and
+``max_connections`` connections at once; beyond that new ones are refused (HTTP 503, WebSocket
+503 before the upgrade). So a stalled or half-open client costs one slot for bounded time and
+never blocks other clients.
 """
 
 from __future__ import annotations
@@ -9,13 +19,50 @@ from __future__ import annotations
 import hmac
 import threading
 import traceback
+from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from signvla.errors import InputError, SignVLAError
-from signvla.policy.base import Policy
+from signvla.policy.base import Policy, check_chunk
 from signvla.policy.remote import is_loopback
 
 UNAUTHORIZED = "Unauthorized: Invalid API token"  # GR00T's exact error string; reused by all
+
+
+@dataclass(frozen=True)
+class ServerLimits:
+    """How long and how much one peer may hold a server (see the module docstring)."""
+
+    header_timeout_s: float = 10.0  # first byte of a request -> end of its headers / handshake
+    body_timeout_s: float = 30.0  # to deliver an announced body (64 MiB at >= 2 MB/s)
+    idle_timeout_s: float = 300.0  # a keep-alive connection may wait this long between requests
+    max_connections: int = 64  # concurrent connections (HTTP, WebSocket); more are refused
+
+    def __post_init__(self) -> None:
+        for name in ("header_timeout_s", "body_timeout_s", "idle_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if self.max_connections < 1:
+            raise InputError(f"max_connections must be >= 1, got {self.max_connections!r}")
+
+
+def shape_chunk(chunk: np.ndarray, horizon: int | None) -> np.ndarray:
+    """The served chunk: ``horizon`` actions (None: as the policy returned them).
+
+    Longer chunks are cut. A shorter one (a closed-loop policy such as the scripted expert
+    returns one action) is padded by holding its last action, so an upstream client that
+    executes several actions per request (openpi's LIBERO client: ``replan_steps=5``) keeps
+    moving the way the policy last asked instead of stopping. Our own clients read the policy's
+    real horizon from the server's metadata and execute only those actions (closed loop as
+    before)."""
+    a = check_chunk(chunk, "served policy")
+    if horizon is None or len(a) == horizon:
+        return a
+    if len(a) > horizon:
+        return a[:horizon]
+    return np.concatenate([a, np.repeat(a[-1:], horizon - len(a), axis=0)])
 
 
 class PolicyServerBase:
@@ -25,16 +72,20 @@ class PolicyServerBase:
 
     def __init__(self, policy: Policy, host: str = "127.0.0.1", port: int = 0, *,
                  api_token: str | None = None, max_message_bytes: int = 64 * 1024 * 1024,
-                 allow_unauthenticated_remote: bool = False):
+                 allow_unauthenticated_remote: bool = False, chunk: int | None = None,
+                 limits: ServerLimits | None = None):
         if not (0 <= int(port) <= 65535):
             raise InputError(f"port must be in 0..65535, got {port!r}")
         if max_message_bytes < 1024:
             raise InputError(f"max_message_bytes must be >= 1024, got {max_message_bytes!r}")
+        if chunk is not None and not 1 <= int(chunk) <= 1024:
+            raise InputError(f"chunk must be in 1..1024 actions, got {chunk!r}")
         if not is_loopback(host) and not api_token:
             if not allow_unauthenticated_remote:
                 raise InputError(
                     f"refusing to serve a robot policy on non-loopback address {host!r} without "
-                    "an API token: pass --api-token T (clients send it), or --insecure to allow it")
+                    "an API token: pass --token T (alias --api-token; clients send it), or --insecure "
+                    "to allow it")
             from signvla.console import warn
 
             warn(f"serving on {host!r} without an API token: anyone who can reach it can drive "
@@ -44,6 +95,8 @@ class PolicyServerBase:
         self.port = int(port)
         self.api_token = api_token or None
         self.max_message_bytes = int(max_message_bytes)
+        self.chunk = None if chunk is None else int(chunk)  # served chunk length (None: policy's)
+        self.limits = limits or ServerLimits()
         self.requests = 0  # requests handled (any outcome)
         self.errors = 0  # requests answered with the protocol's error reply
         self._policy_lock = threading.Lock()
@@ -62,6 +115,21 @@ class PolicyServerBase:
     def call_policy(self, fn_name: str, *args: Any) -> Any:
         with self._policy_lock:
             return getattr(self.policy, fn_name)(*args)
+
+    def infer_chunk(self, obs: Any, instruction: str) -> np.ndarray:
+        """The policy's chunk for this request, shaped to the served length (:func:`shape_chunk`)."""
+        return shape_chunk(self.call_policy("infer", obs, instruction), self.chunk)
+
+    @property
+    def served_horizon(self) -> int:
+        """The chunk length clients get."""
+        return self.chunk or max(1, int(self.policy.metadata.action_horizon))
+
+    @property
+    def replan_steps(self) -> int:
+        """Actions of each served chunk that are the policy's own (the rest hold the last one):
+        what our clients execute per request, read from the server's metadata."""
+        return min(self.served_horizon, max(1, int(self.policy.metadata.action_horizon)))
 
     @staticmethod
     def error_text(exc: BaseException) -> str:

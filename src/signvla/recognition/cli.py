@@ -10,8 +10,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from signvla.console import info
+from signvla.console import info, warn
 from signvla.errors import InputError
+from signvla.recognition.predict import DEFAULT_CHECKPOINT, checkpoint_help
 
 # The paper's Table I (top-1 / top-5 %), keyed by vocabulary size.
 PAPER_TABLE1: dict[tuple[str, int], tuple[str, float, float]] = {
@@ -125,17 +126,24 @@ def _evaluate_and_report(ckpt: str, clips, report: str | None, title: str = "",
     from signvla.recognition.predict import load_recognizer
 
     rec = load_recognizer(ckpt)
-    res = evaluate_clips(rec, clips)
-    res["checkpoint"] = str(rec.path)
-    res["model"] = rec.kind
-    res["vocab"] = rec.vocab.name
+    ev = evaluate_clips(rec, clips)
+    res = {**ev.to_dict(), "checkpoint": str(rec.path), "model": rec.kind,
+           "vocab": rec.vocab.name}
     if synthetic is not None:
         res["synthetic"] = synthetic
         if synthetic:
             title = f"{title or rec.kind} [SYNTHETIC data]"
-    info(f"{title or rec.kind}: top-1 {res['top1']:.2f} %  top-5 {res['top5']:.2f} %  "
-         f"({res['samples']} test samples, signers {', '.join(res['signers'][:6])})")
-    info(table2(res["per_class"]))
+    info(f"{title or rec.kind}: top-1 {ev.top1:.2f} %  top-5 {ev.top5:.2f} %  "
+         f"({ev.samples} test samples, signers {', '.join(ev.signers[:6])})")
+    info(table2(ev.per_class))
+    from signvla.recognition.ood import check_clip, summarize, summary_warnings
+
+    res["ood"] = summarize([check_clip(rec, f) for f in clips.features])
+    if res["ood"]["statistics"] == "none":
+        info("out-of-distribution check: no statistics (the checkpoint stores no training "
+             "feature statistics)")
+    for w in summary_warnings(res["ood"]):
+        warn(w)
     if report:
         res["files"] = write_report(report, res, rec.vocab.glosses,
                                     title or f"{rec.kind} on {rec.vocab.name}")
@@ -146,7 +154,7 @@ def _evaluate_and_report(ckpt: str, clips, report: str | None, title: str = "",
 def add_evaluate_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, metavar="DIR", help="data set folder with splits.csv")
     p.add_argument("--checkpoint", required=True, metavar="CKPT",
-                   help="checkpoint file, or an embedded name (commands, alphabet)")
+                   help=checkpoint_help(None))
     p.add_argument("--split", default="test", choices=("train", "val", "test", "all"),
                    help="split to evaluate, or all of them (default: %(default)s)")
     p.add_argument("--report", metavar="DIR",
@@ -200,7 +208,7 @@ def table1(rows: list[dict[str, Any]]) -> str:
 
 
 def cmd_ablate(args: argparse.Namespace) -> dict[str, Any]:
-    from signvla.recognition.evaluate import atomic_write_text
+    from signvla.files import atomic_write_text
     from signvla.recognition.train import fit
 
     out = Path(args.out)
@@ -240,15 +248,15 @@ def cmd_ablate(args: argparse.Namespace) -> dict[str, Any]:
 # ---- recognize -----------------------------------------------------------------------------
 def add_recognize_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("clip", metavar="CLIP",
-                   help="a video file, an image folder, or a SignVLA .npz landmark file")
-    p.add_argument("--checkpoint", default="commands", metavar="CKPT",
-                   help="checkpoint file, or an embedded name: commands, alphabet "
-                        "(default: %(default)s)")
+                   help="a video file, an image folder, a SignVLA .npz landmark file or a "
+                        "pose-format .pose file")
+    p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, metavar="CKPT",
+                   help=checkpoint_help())
     p.add_argument("--top", type=int, default=5, help="how many classes to list (default 5)")
     p.add_argument("--extractor", default="hands", choices=("hands", "holistic"),
                    help="MediaPipe solution for videos (default: %(default)s)")
     p.add_argument("--mirrored", action="store_true",
-                   help="the video is selfie-mirrored (flipped left-right)")
+                   help="the video or landmark file is selfie-mirrored (flipped left-right)")
 
 
 def cmd_recognize(args: argparse.Namespace) -> dict[str, Any]:
@@ -262,10 +270,20 @@ def cmd_recognize(args: argparse.Namespace) -> dict[str, Any]:
     if counts["hands0"] == counts["frames"]:
         raise InputError(f"{args.clip}: no hand was detected in any of its {counts['frames']} "
                          f"frames; nothing to recognize")
-    probs = rec.predict_sequence(seq)
+    from signvla.recognition.ood import check_clip
+
+    feats = rec.spec.compute(seq)
+    ood = check_clip(rec, feats)
+    probs = rec.predict_features(feats)
     top = rec.top_k(probs, args.top)
     for i, (g, p) in enumerate(top, 1):
         info(f"{i}. {g:<10} {100 * p:6.2f} %")
+    if ood.statistics == "none":
+        info("out-of-distribution check: no statistics (the checkpoint stores no training "
+             "feature statistics)")
+    for w in ood.warnings():
+        warn(w)
     return {"ok": True, "clip": str(args.clip), "checkpoint": str(rec.path),
             "gloss": top[0][0], "confidence": top[0][1],
-            "top": [{"gloss": g, "prob": p} for g, p in top], "frames": counts}
+            "top": [{"gloss": g, "prob": p} for g, p in top], "frames": counts,
+            "convention": seq.meta.get("convention"), "ood": ood.to_dict()}

@@ -11,8 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
-import tempfile
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +20,7 @@ import numpy as np
 from signvla._optional import require
 from signvla.console import to_json
 from signvla.errors import InputError
+from signvla.files import atomic_path, atomic_write_text
 from signvla.recognition.data import ClipSet
 from signvla.recognition.sequence import to_windows
 
@@ -60,8 +60,53 @@ def per_class(cm: np.ndarray, glosses: list[str] | tuple[str, ...]) -> list[dict
     return rows
 
 
+@dataclass(frozen=True)
+class EvalResult:
+    """One evaluation's numbers. ``to_dict()`` is the report (``report.json``, ``--json``),
+    keys ``samples, top1, top5, per_class, perfect_classes, mean_class_accuracy, confusion,
+    top_confusions`` and, from :func:`evaluate_clips`, ``signers``. ``result["top1"]`` reads
+    the same keys, for code written against the dict this replaced."""
+
+    samples: int  # clips evaluated
+    topk: dict[int, float]  # k -> top-k accuracy in %, rounded to 0.01, in the order asked
+    per_class: list[dict[str, Any]]  # gloss, correct, total, accuracy (%, None if no sample)
+    perfect_classes: list[str]  # glosses whose every sample was right (classes with samples)
+    mean_class_accuracy: float  # mean of per-class accuracy over classes with samples, %
+    confusion: list[list[int]]  # [true][predicted] top-1 counts, vocabulary order
+    top_confusions: list[dict[str, Any]]  # the 10 largest off-diagonal cells: true, pred, count
+    signers: list[str] | None = None  # participants in the evaluated clips (evaluate_clips)
+
+    def __post_init__(self) -> None:
+        if self.samples < 1:
+            raise ValueError(f"EvalResult.samples must be >= 1, got {self.samples!r}")
+
+    @property
+    def top1(self) -> float:
+        return self.topk[1]
+
+    @property
+    def top5(self) -> float:
+        return self.topk[5]
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"samples": self.samples}
+        out.update({f"top{k}": v for k, v in self.topk.items()})
+        out.update(per_class=self.per_class, perfect_classes=self.perfect_classes,
+                   mean_class_accuracy=self.mean_class_accuracy, confusion=self.confusion,
+                   top_confusions=self.top_confusions)
+        if self.signers is not None:
+            out["signers"] = self.signers
+        return out
+
+    def __getitem__(self, key: str) -> Any:
+        d = self.to_dict()
+        if key not in d:
+            raise KeyError(f"no {key!r} in this evaluation; choose one of: {', '.join(d)}")
+        return d[key]
+
+
 def score_metrics(y_true: np.ndarray, scores: np.ndarray, glosses: list[str] | tuple[str, ...],
-                  ks: tuple[int, ...] = (1, 5)) -> dict[str, Any]:
+                  ks: tuple[int, ...] = (1, 5)) -> EvalResult:
     """Top-k accuracies (%), per-class table and confusion matrix from scores (N, C)."""
     y = np.asarray(y_true, np.int64)
     s = np.asarray(scores)
@@ -70,25 +115,25 @@ def score_metrics(y_true: np.ndarray, scores: np.ndarray, glosses: list[str] | t
     if len(y) == 0:
         raise InputError("no samples to evaluate")
     top = topk_indices(s, max(ks))
-    out: dict[str, Any] = {"samples": int(len(y))}
+    topk = {}
     for k in ks:
         kk = min(k, s.shape[1])
-        out[f"top{k}"] = round(100.0 * float((top[:, :kk] == y[:, None]).any(axis=1).mean()), 2)
+        topk[k] = round(100.0 * float((top[:, :kk] == y[:, None]).any(axis=1).mean()), 2)
     cm = confusion_matrix(y, top[:, 0], len(glosses))
     rows = per_class(cm, glosses)
     measured = [r for r in rows if r["total"]]
-    out["per_class"] = rows
-    out["perfect_classes"] = [r["gloss"] for r in measured if r["correct"] == r["total"]]
-    out["mean_class_accuracy"] = round(float(np.mean([r["accuracy"] for r in measured])), 2)
-    out["confusion"] = cm.tolist()
     off = [(int(cm[i, j]), glosses[i], glosses[j]) for i in range(len(glosses))
            for j in range(len(glosses)) if i != j and cm[i, j] > 0]
-    out["top_confusions"] = [{"true": a, "pred": b, "count": c}
-                             for c, a, b in sorted(off, key=lambda t: (-t[0], t[1], t[2]))[:10]]
-    return out
+    return EvalResult(
+        samples=int(len(y)), topk=topk, per_class=rows,
+        perfect_classes=[r["gloss"] for r in measured if r["correct"] == r["total"]],
+        mean_class_accuracy=round(float(np.mean([r["accuracy"] for r in measured])), 2),
+        confusion=cm.tolist(),
+        top_confusions=[{"true": a, "pred": b, "count": c}
+                        for c, a, b in sorted(off, key=lambda t: (-t[0], t[1], t[2]))[:10]])
 
 
-def evaluate_clips(recognizer, clips: ClipSet, batch: int = 256) -> dict[str, Any]:
+def evaluate_clips(recognizer, clips: ClipSet, batch: int = 256) -> EvalResult:
     """Metrics of ``recognizer`` on ``clips`` (windowed exactly as in training)."""
     if len(clips) == 0:
         raise InputError("no clips to evaluate")
@@ -96,8 +141,7 @@ def evaluate_clips(recognizer, clips: ClipSet, batch: int = 256) -> dict[str, An
     probs = np.concatenate([recognizer.predict_proba_batch(x[i:i + batch], m[i:i + batch])
                             for i in range(0, len(x), batch)])
     res = score_metrics(clips.labels, probs, recognizer.vocab.glosses)
-    res["signers"] = sorted({s.participant for s in clips.samples})
-    return res
+    return replace(res, signers=sorted({s.participant for s in clips.samples}))
 
 
 def table2(rows: list[dict[str, Any]], columns: int = 3, only_measured: bool = True) -> str:
@@ -146,27 +190,23 @@ def save_confusion_png(cm: np.ndarray, glosses: list[str] | tuple[str, ...], pat
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
     fig.tight_layout()
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=120)
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=120)
     finally:
         plt.close(fig)
-        Path(tmp).unlink(missing_ok=True)
     return path
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(text)
-    os.replace(tmp, path)
+def write_report(report_dir: str | Path, result: EvalResult | dict[str, Any],
+                 glosses: list[str] | tuple[str, ...], title: str = "",
+                 image: bool = True) -> dict[str, str]:
+    """report.json, table2.md, per_class.csv and confusion.png in ``report_dir``.
 
-
-def write_report(report_dir: str | Path, result: dict[str, Any], glosses: list[str] | tuple[str, ...],
-                 title: str = "", image: bool = True) -> dict[str, str]:
-    """report.json, table2.md, per_class.csv and confusion.png in ``report_dir``."""
+    ``result`` is an :class:`EvalResult` or its ``to_dict()`` with extra keys (the CLI adds
+    the checkpoint, model and vocabulary); report.json holds every key."""
+    if isinstance(result, EvalResult):
+        result = result.to_dict()
     d = Path(report_dir)
     d.mkdir(parents=True, exist_ok=True)
     files = {"report": str(d / "report.json"), "table2": str(d / "table2.md"),
@@ -196,5 +236,5 @@ def load_report(path: str | Path) -> dict[str, Any]:
         raise InputError(f"cannot read report {p}: {exc}") from None
 
 
-__all__ = ["atomic_write_text", "confusion_matrix", "evaluate_clips", "load_report", "per_class", "save_confusion_png",
+__all__ = ["EvalResult", "confusion_matrix", "evaluate_clips", "load_report", "per_class", "save_confusion_png",
            "score_metrics", "table2", "topk_indices", "write_report"]

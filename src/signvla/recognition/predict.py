@@ -112,17 +112,31 @@ class TorchRecognizer:
 
 
 # ---- embedded checkpoints ------------------------------------------------------------------
-#: name -> file in signvla/assets/checkpoints/ (made by scripts/train_embedded.sh)
+#: name -> file in signvla/assets/checkpoints/ (made by ``signvla recipe NAME``)
 EMBEDDED: dict[str, str] = {
     "commands": "commands+idle.pt",
     "commands+idle": "commands+idle.pt",
     "alphabet": "alphabet+idle.pt",
     "alphabet+idle": "alphabet+idle.pt",
     # The live model: command signs + A-Z + IDLE, trained on windows cut from continuous
-    # synthetic signing (scripts/train_live_model.py), for the stream / demo / web app.
+    # synthetic signing (``signvla recipe signs``), for the stream / demo / web app.
     "signs": "signs+idle.pt",
     "signs+idle": "signs+idle.pt",
 }
+
+
+#: the default ``--checkpoint`` of every command that reads signs (demo, serve, run, stream,
+#: recognize, evaluate-e2e): the live model, whose vocabulary holds both other embedded ones
+#: (command signs + A-Z + IDLE), so a fingerspelled object is read as well as a command sign
+DEFAULT_CHECKPOINT = "signs"
+
+
+def checkpoint_help(default: str | None = DEFAULT_CHECKPOINT) -> str:
+    """The ``--checkpoint`` help every command shows: a file or one of the embedded names."""
+    names = ", ".join(n for n in EMBEDDED if "+" not in n)
+    text = (f"recognizer: a checkpoint file, or an embedded name ({names}; each also as "
+            f"NAME+idle); signs is the live model (command signs + A-Z + IDLE)")
+    return text + (f" (default {default})" if default else "")
 
 
 def embedded_dir() -> Path:
@@ -136,7 +150,7 @@ def resolve_checkpoint(name_or_path: str | os.PathLike) -> Path:
         p = embedded_dir() / EMBEDDED[s]
         if not p.is_file():
             raise InputError(f"the embedded {s!r} checkpoint is missing ({p}); create it with "
-                             f"scripts/train_embedded.sh (trains on the synthetic signer)")
+                             f"signvla recipe {s.split('+')[0]} (trains on the synthetic signer)")
         return p
     p = Path(s)
     if not p.is_file():
@@ -161,14 +175,26 @@ def load_recognizer(name_or_path: str | os.PathLike = "commands", spec: FeatureS
 
 def load_clip(path: str | os.PathLike, extractor: str = "hands",
               mirrored: bool = False) -> LandmarkSequence:
-    """A clip's landmarks: a SignVLA ``.npz`` as is, anything else (video, image folder) through
-    the real MediaPipe extractor (signvla.landmarks)."""
+    """A clip's landmarks in the one coordinate convention (signvla.landmarks.convention): a
+    SignVLA ``.npz`` or a pose-format ``.pose`` file read (``mirrored``: a selfie-mirrored
+    recording, hands swapped and x flipped), anything else (video, image folder) through the
+    real MediaPipe extractor (signvla.landmarks), which handles ``mirrored`` itself."""
+    from signvla.landmarks.convention import canonicalize
+
     p = Path(path)
-    if p.suffix.lower() == ".npz":
-        return LandmarkSequence.load(p)
+    if p.suffix.lower() in (".npz", ".pose"):
+        if p.suffix.lower() == ".pose":
+            from signvla.landmarks.pose_format import read_pose
+
+            if not p.is_file():
+                raise InputError(f"clip not found: {p}")
+            seq = read_pose(p)
+        else:
+            seq = canonicalize(LandmarkSequence.load(p))
+        return seq.mirrored() if mirrored else seq
     if not p.exists():
-        raise InputError(f"clip not found: {p} (a video file, an image folder or a .npz "
-                         f"landmark file)")
+        raise InputError(f"clip not found: {p} (a video file, an image folder, a .npz "
+                         f"landmark file or a .pose file)")
     from signvla.landmarks.base import extract_clip
     from signvla.landmarks.extractors import ExtractorConfig, make_extractor
     from signvla.sources import open_source
@@ -180,5 +206,5 @@ def load_clip(path: str | os.PathLike, extractor: str = "hands",
         ex.close()
 
 
-__all__ = ["EMBEDDED", "Recognizer", "TorchRecognizer", "embedded_dir", "load_clip",
+__all__ = ["DEFAULT_CHECKPOINT", "EMBEDDED", "checkpoint_help", "Recognizer", "TorchRecognizer", "embedded_dir", "load_clip",
            "load_recognizer", "resolve_checkpoint"]

@@ -152,10 +152,65 @@ def read_rendered_stream(glosses: str, signer: int, seed: int, rep: int, extract
     return seq
 
 
+#: Signer ids from here up are held out: the demo's and ``evaluate-e2e``'s signers.
+FIRST_HELD_OUT_SIGNER = 100
+
+
+def render_mp_streams(out, vocab: Vocabulary, streams: int, first_signer: int, signers: int,
+                      seed: int, optics: bool | None = None, via_mp4: bool = False,
+                      extractor=None) -> list:
+    """Write ``out/stream_NNN.npz``: ``streams`` random SYNTHETIC streams rendered and read by
+    the real MediaPipe Hands (:func:`read_rendered_stream`), so the live recognizer trains on the
+    landmarks it really sees (misses, handedness flips, landmark error on rendered hands).
+
+    Stream ``i`` is signed by signer ``first_signer + i % signers``; its script is the ``i``-th
+    draw of a generator seeded with ``seed``, drawn even when the file exists, so a resumed run
+    writes exactly the streams an uninterrupted one would. Signers >= 100 are refused: they
+    are the held-out evaluation signers. ``extractor``: a MediaPipe extractor to reuse (made
+    and closed here when None). Returns the stream files, in order."""
+    from pathlib import Path
+
+    from signvla.console import info
+    from signvla.errors import InputError
+
+    if streams < 0 or signers < 1 or first_signer < 0:
+        raise InputError(f"render_mp_streams: streams >= 0, signers >= 1, first_signer >= 0 "
+                         f"(got {streams}, {signers}, {first_signer})")
+    if first_signer + signers > FIRST_HELD_OUT_SIGNER:
+        raise InputError(f"signers {first_signer}..{first_signer + signers - 1}: signers >= "
+                         f"{FIRST_HELD_OUT_SIGNER} are held out for evaluation")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    own = extractor is None
+    paths = []
+    try:
+        for i in range(streams):
+            script = random_script(vocab, rng)
+            path = out / f"stream_{i:03d}.npz"
+            paths.append(path)
+            if path.exists():
+                continue
+            if extractor is None:
+                from signvla.landmarks.extractors import make_extractor
+
+                extractor = make_extractor("hands")
+            signer = first_signer + i % signers
+            seq = read_rendered_stream(" ".join(script), signer, seed, i, extractor,
+                                       f"synthetic:{i}", optics=optics, via_mp4=via_mp4)
+            seq.save(path)
+            info(f"{path}: {' '.join(script)} (signer {signer}, {len(seq)} frames, "
+                 f"hands in {seq.present.any(axis=1).mean():.0%})")
+    finally:
+        if own and extractor is not None:
+            extractor.close()
+    return paths
+
+
 def mediapipe_stream_clipset(vocab: Vocabulary, folders: list, spec: FeatureSpec = FEATURES_V1,
                              config: StreamWindowConfig = StreamWindowConfig()) -> ClipSet:
     """Windows from landmark files of rendered streams read by the real MediaPipe
-    (``scripts/render_mp_streams.py``: ``meta.segments`` holds the ground-truth timings)."""
+    (:func:`render_mp_streams`: ``meta.segments`` holds the ground-truth timings)."""
     from pathlib import Path
 
     from signvla.errors import InputError

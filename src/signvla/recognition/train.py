@@ -13,8 +13,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -24,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from signvla._optional import require
-from signvla.console import info
+from signvla.console import info, progress_bar
 from signvla.errors import InputError
 from signvla.features import FEATURES_V1, FeatureSpec
 from signvla.recognition.augment import NO_AUGMENT, AugmentConfig, augment_clip
@@ -138,13 +136,15 @@ def get_preset(name: str) -> TrainConfig:
         raise KeyError(f"unknown preset {name!r}; choose one of: {', '.join(PRESETS)}") from None
 
 
-@dataclass
+@dataclass(frozen=True)
 class TrainResult:
-    """What a finished run reports (also stored in the checkpoint's ``metrics``)."""
+    """What a finished run reports (its ``metrics`` are also stored in the checkpoint), typed so
+    callers read ``res.metrics`` rather than guess dict keys; ``to_dict()`` is the ``--json``
+    form."""
 
-    checkpoint: Path
-    metrics: dict
-    resumed_from_epoch: int = 0
+    checkpoint: Path  # the best checkpoint written (or found finished)
+    metrics: dict  # val_top1, val_top5, best_epoch, seconds_per_epoch, finished, ...
+    resumed_from_epoch: int = 0  # first epoch this call trained (0: from scratch)
     skipped: bool = False  # True when a finished checkpoint for the same run already existed
 
     def to_dict(self) -> dict:
@@ -177,17 +177,6 @@ def class_weights(labels: np.ndarray, num_classes: int) -> np.ndarray:
     w = np.zeros(num_classes)
     w[present] = counts[present].sum() / (present.sum() * counts[present])
     return w.astype(np.float32)
-
-
-def _progress_bar(total: int, desc: str):
-    from tqdm.auto import tqdm
-
-    from signvla import console
-
-    off = bool(getattr(console, "_quiet", False)) or os.environ.get("SIGNVLA_NO_PROGRESS") == "1"
-    disable = True if off else None  # None: tqdm hides itself when stderr is not a terminal
-    return tqdm(total=total, desc=desc, file=sys.stderr, disable=disable, dynamic_ncols=True,
-                leave=False)
 
 
 def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, out: str | Path,
@@ -292,7 +281,7 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
         model.train()
         perm = rng.permutation(n)
         tot_loss, tot_ok, seen = 0.0, 0, 0
-        bar = _progress_bar(nb, f"epoch {epoch + 1}/{config.epochs}")
+        bar = progress_bar(nb, desc=f"epoch {epoch + 1}/{config.epochs}")
         for b in range(nb):
             idx = perm[b * config.batch_size:(b + 1) * config.batch_size]
             pairs = [augment_clip(train.features[i],

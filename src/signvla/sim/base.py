@@ -13,8 +13,10 @@ import numpy as np
 
 CONTROL_HZ = 20
 NUM_WAIT_STEPS = 10  # LIBERO's evaluation starts with 10 no-op steps while objects settle
-# Max steps per suite as LIBERO's evaluation uses them (GR00T's scripts use goal 600, long 1000).
-MAX_STEPS = {"spatial": 220, "object": 280, "goal": 300, "libero_10": 520, "libero_90": 400}
+# Max steps per suite as LIBERO's and openpi's evaluation scripts use them (GR00T's own scripts
+# use goal 600, long 1000). The project's tabletop suites take their LIBERO namesake's budget.
+MAX_STEPS = {"libero_spatial": 220, "libero_object": 280, "libero_goal": 300, "libero_10": 520,
+             "libero_90": 400, "spatial": 220, "object": 280, "goal": 300}
 
 
 @dataclass(frozen=True)

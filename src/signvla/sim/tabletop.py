@@ -28,7 +28,9 @@ import numpy as np
 
 from signvla._optional import require
 from signvla.errors import InputError, SignVLAError
+from signvla.policy.orientation import from_upright, to_policy, to_upright
 from signvla.sim.base import CONTROL_HZ, TaskSpec
+from signvla.sim.init_states import load_init_states
 from signvla.sim.objects import ObjectSpec, get_object, object_key
 from signvla.sim.predicates import goal_met
 from signvla.sim.suites import SimTask, get_sim_task
@@ -166,14 +168,9 @@ def _controller_config() -> dict:
     return cfg
 
 
-def upright_image(img: np.ndarray) -> np.ndarray:
-    """A LIBERO-orientation array (bottom row first) as a person sees the camera."""
-    return np.ascontiguousarray(img[::-1])
-
-
-def rotate_180(img: np.ndarray) -> np.ndarray:
-    """What LIBERO clients (GR00T, openpi, OpenVLA) do to an observation image."""
-    return np.ascontiguousarray(img[::-1, ::-1])
+# the orientations are decided in signvla.policy.orientation; these are their tabletop names
+upright_image = to_upright
+rotate_180 = to_policy
 
 
 class TabletopEnv:
@@ -230,8 +227,6 @@ class TabletopEnv:
     @property
     def init_states(self) -> np.ndarray:
         if self._init_states is None:
-            from signvla.sim.init_states import load_init_states
-
             self._init_states = load_init_states(self.task.suite, self.task.task_id)
         return self._init_states
 
@@ -343,7 +338,7 @@ class TabletopEnv:
             self._renderer.update_scene(self._data, camera=cam, scene_option=self._scene_opt)
             self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = (
                 self.config.render_quality == "full")
-            out[IMAGE_KEYS[cam]] = np.ascontiguousarray(self._renderer.render()[::-1])
+            out[IMAGE_KEYS[cam]] = from_upright(self._renderer.render())
         return out
 
     def __enter__(self) -> TabletopEnv:
@@ -353,11 +348,25 @@ class TabletopEnv:
         self.close()
 
 
-def make_env(suite: str, task_id: int, config: SimConfig = SimConfig(), **kw: Any):
-    """An environment for ``suite``/``task_id``: the tabletop suites, or real LIBERO suites
-    (``libero_object``, ...) through :mod:`signvla.sim.libero_adapter`."""
-    if suite.startswith("libero_"):
-        from signvla.sim.libero_adapter import LiberoEnv
+def task_positions(env, obs: dict) -> np.ndarray | None:
+    """World positions of the task's object and of where it must go, (6,): LeRobot's
+    ``observation.environment_state`` of our demos (auxiliary targets for learned policies; a
+    policy never gets them at run time). None where the environment cannot tell (real LIBERO,
+    or an observation without privileged keys)."""
+    from signvla.sim.suites import DIRECTIONS, MOVE_DISTANCE
 
-        return LiberoEnv(suite, task_id, config, **kw)
-    return TabletopEnv(suite, task_id, config, **kw)
+    sim_task = getattr(env, "sim_task", None)
+    if sim_task is None:
+        return None
+    goal = sim_task.goal
+    key = f"{object_key(goal.object)}_pos"
+    if key not in obs:
+        return None
+    here = np.asarray(obs[key], dtype=np.float64)
+    if goal.relation == "move":
+        dx, dy = DIRECTIONS[str(goal.direction)]
+        start = env.start_positions.get(goal.object, here)
+        there = np.asarray(start, dtype=np.float64) + np.array([dx, dy, 0.0]) * MOVE_DISTANCE
+    else:
+        there = np.asarray(obs[f"{object_key(str(goal.target))}_pos"], dtype=np.float64)
+    return np.concatenate([here, there]).astype(np.float32)

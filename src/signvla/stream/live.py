@@ -1,9 +1,12 @@
 """The sign side of SignVLA as one object: frame -> landmarks -> features -> model -> buffer ->
 YES/NO/STOP session, with per-stage timing.
 
-:class:`SignPipeline` is what `signvla stream`, the robot runtime and the web app all drive;
-it is synchronous and single-threaded on purpose (the caller chooses the thread), and it records
-the probability stream so any run can be replayed through the buffer offline.
+:class:`SignPipeline` is what `signvla stream`, the robot runtime and the web app all drive.
+:meth:`SignPipeline.process` is one frame, synchronous, on the caller's thread;
+:meth:`SignPipeline.run` drives a whole stream of frames with the landmark stage (and decoding)
+on threads of their own, overlapping the rest of the previous frame
+(:mod:`signvla.stream.pipelining`), in frame order. Either way the probability stream is
+recorded, so any run can be replayed through the buffer offline.
 """
 
 from __future__ import annotations
@@ -51,8 +54,10 @@ class SignPipeline:
     """Frame-by-frame sign recognition with stabilisation and YES/NO/STOP control."""
 
     def __init__(self, extractor, recognizer, stabilizer: StabilizerConfig | BufferStabilizer | None = None,
-                 session=None, stream: StreamConfig | None = None, aspect: float = 1.0) -> None:
+                 session=None, stream: StreamConfig | None = None, aspect: float = 1.0,
+                 pipelined: bool = True) -> None:
         self.extractor = extractor
+        self.pipelined = bool(pipelined)  # run() default: landmarks on their own thread
         self.streamer = StreamingRecognizer(recognizer, stream, aspect)
         self.vocab = recognizer.vocab
         self.stabilizer = (stabilizer if isinstance(stabilizer, BufferStabilizer)
@@ -65,6 +70,8 @@ class SignPipeline:
         self.prob_times: list[float] = []
         self.frames = 0
         self._last_probs: np.ndarray | None = None
+        self._last_ms = -1  # the extractor's last timestamp (ms): MediaPipe wants rising ones
+        self.last_run = None  # the latest :class:`~signvla.stream.pipelining.SignRun`
 
     @property
     def last_probs(self) -> np.ndarray | None:
@@ -85,12 +92,36 @@ class SignPipeline:
         self.commits, self.events, self.probs, self.prob_times = [], [], [], []
         self.frames = 0
         self._last_probs = None
+        self._last_ms = -1
+
+    def extract(self, rgb: np.ndarray, t: float) -> FrameLandmarks:
+        """The landmark stage alone (timed as ``landmarks``): what the landmark thread of
+        :meth:`run` does. Timestamps handed to MediaPipe always rise (its VIDEO mode needs it)."""
+        ms = max(int(round(t * 1000)), self._last_ms + 1)
+        self._last_ms = ms
+        with self.timer.stage("landmarks"):
+            return self.extractor.process(rgb, ms)
 
     def process(self, rgb: np.ndarray, t: float) -> StepOutput:
         """Run the whole sign side on one RGB frame taken at time ``t`` (s)."""
-        with self.timer.stage("landmarks"):
-            hands = self.extractor.process(rgb, int(round(t * 1000)))
-        return self.process_landmarks(hands, t)
+        return self.process_landmarks(self.extract(rgb, t), t)
+
+    def run(self, frames, config=None, consume=None):
+        """The sign side over a whole stream of :class:`~signvla.sources.Frame` (a source, a
+        list): a :class:`~signvla.stream.pipelining.SignRun` yielding ``(frame, StepOutput)``
+        in frame order, with landmarks extracted on their own thread while the previous frame
+        goes through features / model / buffer (``config``: a
+        :class:`~signvla.stream.pipelining.PipelineConfig`; default
+        ``PipelineConfig.for_source(frames, self.pipelined)``: a live camera drops the oldest
+        frame when the sign side falls behind, anything else is lossless). Use it as a context
+        manager. ``consume(hands, t)`` replaces :meth:`process_landmarks` for
+        wrappers that add their own bookkeeping (the robot runtime, the rate adapter)."""
+        from signvla.stream.pipelining import PipelineConfig, SignRun
+
+        config = config or PipelineConfig.for_source(frames, self.pipelined)
+        self.last_run = SignRun(frames, self.extract, consume or self.process_landmarks,
+                                config, self.timer)
+        return self.last_run
 
     def process_sequence(self, seq) -> list[StepOutput]:
         """Every frame of a :class:`~signvla.landmarks.sequence.LandmarkSequence` in order, at
@@ -144,4 +175,5 @@ class SignPipeline:
             "glosses": [c.gloss for c in self.commits],
             "events": [event_to_dict(e) for e in self.events],
             "timing": self.timer.summary(),
+            **({"pipeline": self.last_run.stats()} if self.last_run is not None else {}),
         }

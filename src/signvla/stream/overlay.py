@@ -30,7 +30,9 @@ def draw_hands(img: np.ndarray, landmarks: np.ndarray, present: np.ndarray) -> n
     return img
 
 
-def _text(img, s, org, scale=0.6, col=(255, 255, 255), thick=1):
+def put_text(img, s, org, scale=0.6, col=(255, 255, 255), thick=1):
+    """Text with a black outline, readable on any background (the demo and the live run's
+    robot panels use it too)."""
     cv2 = require("cv2")
     cv2.putText(img, s, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thick + 3, cv2.LINE_AA)
     cv2.putText(img, s, org, cv2.FONT_HERSHEY_SIMPLEX, scale, col, thick, cv2.LINE_AA)
@@ -46,10 +48,10 @@ def draw_panel(img: np.ndarray, top: list[tuple[str, float]], glosses: list[str]
         y = int(24 * scale / 0.6) * (i + 1)
         bar = int(min(1.0, max(0.0, p)) * w * 0.25)
         cv2.rectangle(img, (8, y - int(14 * scale / 0.6)), (8 + bar, y + 4), (40, 160, 40), -1)
-        _text(img, f"{g} {p:.2f}", (12, y), scale)
+        put_text(img, f"{g} {p:.2f}", (12, y), scale)
     line = " ".join(glosses[-8:])
     if line:
-        _text(img, line, (10, h - int(40 * scale / 0.6)), scale * 1.2, (255, 255, 0), 2)
+        put_text(img, line, (10, h - int(40 * scale / 0.6)), scale * 1.2, (255, 255, 0), 2)
     if instruction or status:
-        _text(img, instruction or status, (10, h - 10), scale, (120, 255, 120), 1)
+        put_text(img, instruction or status, (10, h - 10), scale, (120, 255, 120), 1)
     return img

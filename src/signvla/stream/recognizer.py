@@ -48,6 +48,9 @@ class StreamingRecognizer:
         self.vocab = recognizer.vocab
         self.idle_index = self.vocab.idle_index
         self._features = FeatureStream(recognizer.spec, aspect)
+        from signvla.recognition.ood import OODMonitor
+
+        self.ood = OODMonitor(recognizer)  # warns once when live input is far off (issue 18)
         self.reset()
 
     def reset(self) -> None:
@@ -65,6 +68,7 @@ class StreamingRecognizer:
         if lm.shape != (2, 21, 3):
             raise InputError(f"frame landmarks must have shape (2, 21, 3), got {lm.shape}")
         f = self._features.push(lm, present)
+        self.ood.observe(f)
         self._buf.append(f)
         self._hands.append(bool(np.any(present)))
         self.frames += 1

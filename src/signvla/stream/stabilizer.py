@@ -31,7 +31,6 @@ The buffer is a pure function of the pushed frames, so :func:`replay` of a recor
 from __future__ import annotations
 
 import os
-import tempfile
 from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, replace
@@ -41,6 +40,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from signvla.errors import InputError
+from signvla.files import atomic_path
 from signvla.vocab import IDLE, Vocabulary
 
 REPEAT_RULES = ("after_break", "after_idle", "always")
@@ -270,17 +270,10 @@ class ProbabilityStream:
     def save(self, path: str | os.PathLike) -> Path:
         """Write atomically as ``.npz`` (no pickle)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp.npz")
-        os.close(fd)
-        try:
+        with atomic_path(path, suffix=".npz") as tmp:  # np.savez appends .npz to other names
             np.savez(tmp, format=np.array("signvla.probstream.v1"), probs=self.probs, t=self.t,
                      glosses=np.array(self.glosses, dtype=np.str_),
                      source=np.array(self.source, dtype=np.str_))
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
         return path
 
     @classmethod

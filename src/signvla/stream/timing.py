@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import defaultdict
 from collections.abc import Iterator
@@ -16,6 +17,7 @@ class StageTimer:
     def __init__(self, max_samples: int = 100_000) -> None:
         self._ms: dict[str, list[float]] = defaultdict(list)
         self._max = max_samples
+        self._lock = threading.Lock()  # stages of a pipelined run add from several threads
 
     @contextmanager
     def stage(self, name: str) -> Iterator[None]:
@@ -26,16 +28,19 @@ class StageTimer:
             self.add(name, (time.perf_counter() - t0) * 1000.0)
 
     def add(self, name: str, ms: float) -> None:
-        xs = self._ms[name]
-        if len(xs) < self._max:
-            xs.append(float(ms))
+        with self._lock:
+            xs = self._ms[name]
+            if len(xs) < self._max:
+                xs.append(float(ms))
 
     def values(self, name: str) -> list[float]:
         return list(self._ms.get(name, ()))
 
     def summary(self) -> dict[str, dict[str, float]]:
         out = {}
-        for name, xs in self._ms.items():
+        with self._lock:
+            items = [(name, list(xs)) for name, xs in self._ms.items()]
+        for name, xs in items:
             if xs:
                 a = np.asarray(xs)
                 out[name] = {"count": int(a.size), "p50_ms": float(np.percentile(a, 50)),

@@ -24,6 +24,10 @@
     sent: 0, acked: 0, dropped: 0, serverMs: 0, lastHands: null, lastHandsAt: 0,
     state: null, robot: null, welcome: null, glossCount: 0, robotUrl: null, frameTimes: [],
     events: [],
+    // The robot's instruction slot as last heard (state and robot messages both carry it; the
+    // higher version wins, so a late message never undoes a newer STOP, reset or command).
+    slot: { instruction: null, stopped: false, version: -1 },
+    page: "starting", // the one state the page shows (see pageState)
   };
   window.signvla = S; // for people debugging (and the browser test)
 
@@ -50,6 +54,10 @@
   }
   function showError(text) {
     $("errors").textContent = text || "";
+  }
+  function showTypedError(text) {
+    // next to the input that caused it, and gone with the next accepted sign or a reset
+    $("typed-error").textContent = text || "";
   }
   function setConn(text, ok) {
     const el = $("conn");
@@ -113,13 +121,22 @@
       case "state":
         handleEvents(m.events || []);
         if (m.state) renderState(m.state);
+        if ((m.events || []).some((e) => e.event !== "Rejected" && e.event !== "Ignored")) {
+          showTypedError(""); // an accepted sign clears the last typed mistake
+        }
         return;
       case "robot": return renderRobot(m);
       case "error":
         if (m.seq !== undefined) ack(m.seq);
         if (m.dropped) { S.dropped++; return; }
         if (m.fatal) S.fatal = true;
-        showError(m.error);
+        if (m.about === "gloss" || m.about === "yes" || m.about === "no") {
+          showTypedError(m.error);
+          const d = $("typed-details");
+          if (m.about === "gloss" && d) d.open = true;
+        } else {
+          showError(m.error);
+        }
         return;
       case "pong": return;
       default: return;
@@ -154,34 +171,95 @@
       showError("");
       announce("Connected. Sign a command, then YES. Space or Escape stops the robot.", true);
     }
-    updateButtons();
+    renderPage();
   }
 
-  // ------------------------------------------------------------------ state rendering
-  function renderState(st) {
-    S.state = st;
-    const ins = $("instruction");
-    if (st.instruction) {
-      ins.textContent = st.instruction;
-      ins.dataset.state = "running";
-    } else if (st.stopped) {
-      ins.textContent = "the robot holds still";
-      ins.dataset.state = "stopped";
-    } else {
-      ins.textContent = "\u2014 nothing yet \u2014";
-      ins.dataset.state = "idle";
+  // ------------------------------------------------------------------ the page's state
+  // One state at a time, derived from what the server last said; every view below renders
+  // it, so no two parts of the page can disagree:
+  //   error (the server could not start) | starting | acting | done (the confirmed
+  //   instruction's task succeeded) | stopped | pending (the robot waits; a whole command
+  //   waits for YES) | reading (an incomplete command so far) | idle (waiting for a command).
+  // The robot's state wins the headline; a command waiting while the robot acts or holds is
+  // shown in the "Waiting for YES" row below it, never instead of it.
+  function updateSlot(instruction, stopped, version) {
+    if (typeof version !== "number" || version > S.slot.version) {
+      S.slot = { instruction: instruction || null, stopped: !!stopped,
+        version: typeof version === "number" ? version : S.slot.version };
     }
+  }
+  function pageState() {
+    const w = S.welcome || {};
+    const st = S.state || {};
+    const r = S.robot || {};
+    if (w.error || (S.robot && S.robot.error)) return "error";
+    if (!S.ready) return "starting";
+    if (S.slot.instruction) {
+      // done only once the robot has stepped under this very instruction (its version)
+      return r.version === S.slot.version && r.success ? "done" : "acting";
+    }
+    if (S.slot.stopped) return "stopped";
+    if (st.waiting) return "pending";
+    if (st.pending && st.pending.length) return "reading";
+    return "idle";
+  }
+  const HEADLINE = {
+    error: ["Robot", "cannot start (see the message below)"],
+    starting: ["Robot", "starting\u2026"],
+    pending: ["Robot", "waiting for your YES"],
+    stopped: ["Robot", "the robot holds still"],
+    done: ["Robot did (task done \u2713)", null],
+    acting: ["Robot is doing", null],
+    reading: ["Robot", "waiting for a command (reading your signs)"],
+    idle: ["Robot", "waiting for a command"],
+  };
+  const DATA_STATE = { acting: "running", done: "done", stopped: "stopped" };
+  function renderPage() {
+    const name = pageState();
+    S.page = name;
+    $("now").dataset.state = name;
+    const [label, text] = HEADLINE[name];
+    $("instruction-label").textContent = label;
+    const ins = $("instruction");
+    ins.textContent = text === null ? S.slot.instruction : text;
+    ins.dataset.state = DATA_STATE[name] || "idle";
+    const st = S.state || {};
     const p = $("pending");
     if (st.waiting) {
       p.textContent = st.waiting + " \u2014 YES to run, NO to discard";
       p.dataset.state = "waiting";
     } else if (st.pending && st.pending.length) {
-      p.textContent = st.pending.join(" ") + " \u2026";
+      p.textContent = st.pending.join(" ") + " \u2026 (not a whole command yet)";
       p.dataset.state = "partial";
     } else {
       p.textContent = "\u2014";
       p.dataset.state = "none";
     }
+    renderRobotNote(name);
+    updateButtons();
+  }
+  const NOTE = {
+    error: "error", starting: "starting", pending: "idle, waiting for YES",
+    stopped: "STOPPED \u2014 holding still", done: "task done \u2713", acting: "acting",
+    reading: "idle, waiting for a command", idle: "idle, waiting for a command",
+  };
+  function renderRobotNote(name) {
+    const r = S.robot;
+    if (!r || !r.ready) {
+      $("robot-mode").textContent = r && r.error ? "(error: " + r.error + ")" : "(starting)";
+      return;
+    }
+    let word = NOTE[name];
+    if (r.mode === "wait") word = "settling";
+    else if (name === "stopped" && r.mode === "act") word = "STOPPING";
+    else if (r.mode === "fault-hold") word = "policy fault \u2014 holding still" +
+      (r.last_fault ? ": " + r.last_fault : "");
+    $("robot-mode").textContent = "(step " + r.step + ": " + word + ")";
+  }
+  const ENDS_COMMAND = { YES: 1, NO: 1, STOP: 1 };
+  function renderState(st) {
+    S.state = st;
+    updateSlot(st.instruction, st.stopped, st.version);
     const list = $("glosses");
     const gl = st.glosses || [];
     if (gl.length !== S.glossCount || list.childNodes.length !== gl.length) {
@@ -189,18 +267,21 @@
       gl.forEach((g) => {
         const li = document.createElement("li");
         li.textContent = g.gloss;
-        if (g.typed) li.className = "typed";
+        const cls = [];
+        if (g.typed) cls.push("typed");
+        if (ENDS_COMMAND[g.gloss]) cls.push("ends"); // a gap after each command's last sign
+        li.className = cls.join(" ");
         list.appendChild(li);
       });
       S.glossCount = gl.length;
     }
-    updateButtons();
+    renderPage();
   }
   function updateButtons() {
     const st = S.state || {};
-    const canAnswer = S.ready && !!(st.waiting || (st.pending && st.pending.length));
-    $("yes").disabled = !canAnswer;
-    $("no").disabled = !canAnswer;
+    // YES only for a whole command; NO also discards the signs of an incomplete one
+    $("yes").disabled = !(S.ready && st.waiting);
+    $("no").disabled = !(S.ready && (st.waiting || (st.pending && st.pending.length)));
     $("stop").disabled = false; // STOP is never disabled
   }
   function handleEvents(evs) {
@@ -213,6 +294,7 @@
           break;
         case "InstructionConfirmed":
           announce("Robot now: " + e.instruction, true);
+          showTypedError("");
           break;
         case "Stop":
           announce("Stopped. The robot holds still.", true);
@@ -228,6 +310,8 @@
           break;
         case "SceneReset":
           announce("Scene reset. The robot waits for a command.", true);
+          showTypedError("");
+          showError("");
           break;
         default:
           break;
@@ -253,28 +337,10 @@
       ol.appendChild(li);
     });
   }
-  const MODES = {
-    wait: "settling", idle: "idle, waiting for a command", act: "acting",
-    "stop-hold": "STOPPED \u2014 holding still", "fault-hold": "policy fault \u2014 holding still",
-    starting: "starting", stopping: "STOPPING",
-  };
   function renderRobot(m) {
     S.robot = m;
-    if (!m.ready) {
-      $("robot-mode").textContent = m.error ? "(error: " + m.error + ")" : "(starting)";
-      return;
-    }
-    // A STOP that the control loop has not stepped on yet reads as "stopping", never "acting".
-    const mode = m.stopped && m.mode === "act" ? "stopping" : m.mode;
-    let t = "(step " + m.step + ": " + (MODES[mode] || mode);
-    if (m.success) t += "; task done \u2713";
-    if (m.mode === "fault-hold" && m.last_fault) t += ": " + m.last_fault;
-    $("robot-mode").textContent = t + ")";
-    if (m.stopped && S.state && S.state.instruction) {
-      S.state.instruction = null;
-      S.state.stopped = true;
-      renderState(S.state);
-    }
+    if (m.ready) updateSlot(m.instruction, m.stopped, m.version);
+    renderPage();
   }
   function onBinary(buf) {
     const b = new Uint8Array(buf);
@@ -432,9 +498,9 @@
   // ------------------------------------------------------------------ controls
   function stop() {
     send({ type: "stop" });
-    const ins = $("instruction");
-    ins.textContent = "the robot holds still";
-    ins.dataset.state = "stopped";
+    // shown at once; the server's reply (a newer slot version) confirms it
+    S.slot = { instruction: null, stopped: true, version: S.slot.version };
+    renderPage();
     announce("STOP sent.", true);
   }
   function yes() { if (!$("yes").disabled) send({ type: "yes" }); }

@@ -1,7 +1,7 @@
 """Dataset adapters: real sign-language corpora in their upstream layouts -> the dataset contract.
 
 ``KIND`` names (``signvla dataset KIND ROOT --out DIR``): ``asl-citizen``, ``wlasl``, ``gislr``,
-``folder``. Each adapter's module docstring describes the exact upstream layout it reads.
+``folder``, ``npy``. Each adapter's module docstring describes the exact upstream layout it reads.
 """
 
 from __future__ import annotations
@@ -16,12 +16,16 @@ ADAPTERS: dict[str, tuple[str, str]] = {
     "asl-citizen": ("signvla.data.adapters.asl_citizen", "ASL Citizen: splits/{train,val,test}.csv + videos/"),
     "wlasl": ("signvla.data.adapters.wlasl", "WLASL: WLASL_v0.3.json + videos/{video_id}.mp4"),
     "gislr": ("signvla.data.adapters.gislr", "Kaggle GISLR: train.csv + Holistic landmark parquet files"),
-    "folder": ("signvla.data.adapters.folder", "a plain folder of GLOSS/clip.mp4"),
+    "folder": ("signvla.data.adapters.folder", "a folder of GLOSS/clip.mp4 or a flat folder of "
+               "GLOSS_*.mp4 / *_GLOSS.mp4 clips"),
+    "npy": ("signvla.data.adapters.npy", "per-frame MediaPipe vectors GLOSS/SEQ/FRAME.npy "
+            "(1662, 258, 170, 126 or 63 values)"),
 }
 
 # Split handling when the user does not choose: keep corpora's signer-disjoint splits (ASL
 # Citizen); make signer-disjoint ones where the corpus has none or they share signers.
-DEFAULT_SPLITS = {"asl-citizen": "keep", "wlasl": "signer", "gislr": "signer", "folder": "signer"}
+DEFAULT_SPLITS = {"asl-citizen": "keep", "wlasl": "signer", "gislr": "signer", "folder": "signer",
+                  "npy": "signer"}
 
 
 def convert(kind: str, root: str | Path, out: str | Path,

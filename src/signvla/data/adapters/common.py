@@ -18,8 +18,9 @@ from pathlib import Path
 from typing import Any
 
 from signvla.console import warn
-from signvla.data.dataset import SPLITS, Sample, assign_signer_splits, write_splits
+from signvla.data.dataset import SPLITS, Sample, stratified_signer_splits, write_splits
 from signvla.errors import InputError
+from signvla.files import atomic_path
 from signvla.vocab import VOCABULARIES
 
 LINK_MODES = ("symlink", "copy", "none")
@@ -41,6 +42,10 @@ class AdapterConfig:
     fps: float = 30.0  # frame rate to record where the corpus does not store one (GISLR)
     mirrored: bool = False  # GISLR: the recordings were selfie-mirrored (swap hands, flip x)
     signer_pattern: str = r"^(?P<signer>[A-Za-z]*\d+)[_\-]"  # folder adapter: signer id in a file name
+    csv: str | None = None  # GISLR: the clip table (default train.csv), relative to ROOT or absolute
+    hand: str = "right"  # npy adapter: which hand a 63-value one-hand vector is
+    clip_frames: int = 16  # npy adapter: frames per clip of a flat GLOSS/FRAME.npy folder
+    keep_implausible: bool = False  # npy adapter: keep sequences that are not MediaPipe output
 
     def __post_init__(self) -> None:
         if self.splits not in SPLIT_MODES:
@@ -53,6 +58,10 @@ class AdapterConfig:
                              f"got {self.fractions}")
         if self.limit_per_gloss is not None and self.limit_per_gloss < 1:
             raise ValueError(f"limit_per_gloss must be >= 1, got {self.limit_per_gloss}")
+        if self.hand not in ("left", "right"):
+            raise ValueError(f"unknown hand {self.hand!r}; choose one of: left, right")
+        if self.clip_frames < 1:
+            raise ValueError(f"clip_frames must be >= 1, got {self.clip_frames}")
         if not self.fps > 0:
             raise ValueError(f"fps must be positive, got {self.fps}")
         try:
@@ -166,9 +175,8 @@ def place_video(src: Path, out: Path, rel: str, mode: str) -> str:
     if mode == "symlink":
         os.symlink(src.resolve(), dst)
     else:
-        tmp = dst.with_name(f".{dst.name}.tmp")
-        shutil.copyfile(src, tmp)
-        os.replace(tmp, dst)
+        with atomic_path(dst) as tmp:
+            shutil.copyfile(src, tmp)
     return Path("videos", rel).as_posix()
 
 
@@ -182,7 +190,7 @@ def make_splits(samples: list[Sample], config: AdapterConfig) -> tuple[list[Samp
     if len(signers) < 3:
         raise InputError(f"only {len(signers)} signer(s) ({', '.join(signers)}) among "
                          f"{len(samples)} clips: signer-disjoint splits need at least 3")
-    table = assign_signer_splits(signers, config.fractions, config.seed)
+    table = stratified_signer_splits(samples, config.fractions, config.seed)
     out = [replace(s, split=table[s.participant]) for s in samples]
     return out, True
 

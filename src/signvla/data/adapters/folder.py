@@ -1,4 +1,8 @@
-"""A plain folder of clips: ``ROOT/GLOSS/clip.mp4`` (the sub-folder name is the gloss).
+"""A plain folder of clips: ``ROOT/GLOSS/clip.mp4`` (the sub-folder name is the gloss), or a
+flat folder ``ROOT/clip.mp4`` whose file names hold the gloss (:func:`flat_gloss`). Landmark
+files (pose-format ``.pose``, SignVLA ``.npz``) may stand in for the videos: they fill the
+``Landmarks file`` column directly, so ``signvla evaluate`` reads ``.pose`` recordings without
+any extraction.
 
 A signer id is read from each file name with ``signer_pattern`` (default: the part before the
 first ``_`` or ``-`` when it holds a number, e.g. ``p07_apple_3.mp4`` -> ``p07``), and signer-disjoint splits are made
@@ -18,6 +22,19 @@ from signvla.data.dataset import Sample
 from signvla.errors import InputError
 from signvla.sources import VIDEO_EXTENSIONS
 
+#: landmark files a folder may hold instead of videos (no extraction needed)
+LANDMARK_EXTENSIONS = (".pose", ".npz")
+_CLIP_EXTENSIONS = tuple(VIDEO_EXTENSIONS) + LANDMARK_EXTENSIONS
+
+
+def flat_gloss(name: str, signer_match: re.Match | None) -> str:
+    """The gloss in a flat folder's file name: the first run of letters after the signer id
+    (``p07_apple_3.mp4`` -> ``apple``, ``apple_03.mp4`` -> ``apple``, ``07-book.mp4`` ->
+    ``book``)."""
+    rest = name[signer_match.end():] if signer_match else name
+    m = re.search(r"[A-Za-z]+", Path(rest).stem)
+    return m.group(0) if m else ""
+
 
 def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:
     from dataclasses import replace
@@ -30,23 +47,36 @@ def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:
     samples: list[Sample] = []
     named = 0
     gloss_dirs = sorted(d for d in root.iterdir() if d.is_dir() and d.resolve() != out.resolve())
+    flat = sorted(p for p in root.iterdir() if p.is_file() and p.suffix.lower() in _CLIP_EXTENSIONS)
+    if not gloss_dirs and not flat:
+        raise InputError(f"{root} has no GLOSS/ sub-folders and no videos (expected "
+                         f"ROOT/GLOSS/clip.mp4 or ROOT/GLOSS_*.mp4)")
+    groups: list[tuple[str | None, list[Path]]] = [
+        (d.name, sorted(p for p in d.iterdir() if p.is_file()
+                        and p.suffix.lower() in _CLIP_EXTENSIONS)) for d in gloss_dirs]
     if not gloss_dirs:
-        raise InputError(f"{root} has no GLOSS/ sub-folders (expected ROOT/GLOSS/clip.mp4)")
-    for d in gloss_dirs:
-        gloss = mapper(d.name)
-        if gloss is None:
+        groups = [(None, flat)]  # a flat folder: the gloss is in each file name
+    for dname, videos in groups:
+        gloss = mapper(dname) if dname is not None else None
+        if dname is not None and gloss is None:
             continue
-        for v in sorted(p for p in d.iterdir() if p.is_file() and p.suffix.lower() in VIDEO_EXTENSIONS):
-            if not mapper.admit(gloss):
-                break
+        for v in videos:
             m = pat.match(v.name)
+            g = gloss if dname is not None else mapper(flat_gloss(v.name, m))
+            if g is None or not mapper.admit(g):
+                continue
             if m:
                 signer = m.groupdict().get("signer") or (m.group(1) if m.groups() else m.group(0))
                 named += 1
             else:
-                signer = f"clip:{d.name}/{v.stem}"
-            video = place_video(v, out, f"{d.name}/{v.name}", config.link)
-            samples.append(Sample(participant=str(signer), video=video, gloss=gloss))
+                signer = f"clip:{dname or ''}/{v.stem}"
+            rel = f"{dname}/{v.name}" if dname is not None else f"{g}/{v.name}"
+            placed = place_video(v, out, rel, config.link)
+            if v.suffix.lower() in LANDMARK_EXTENSIONS:  # .pose / .npz: already landmarks
+                samples.append(Sample(participant=str(signer), video="", gloss=g,
+                                      landmarks=placed))
+            else:
+                samples.append(Sample(participant=str(signer), video=placed, gloss=g))
     by_name = bool(samples) and named == len(samples)
     if samples and not by_name:
         warn(f"{len(samples) - named} of {len(samples)} file names carry no signer id "

@@ -66,14 +66,18 @@ def read_parquet_clip(path: Path, fps: float = 30.0, mirrored: bool = False,
     if mirrored:
         seq = seq.mirrored()
     seq.meta["frames"] = [int(frames[0]), int(frames[-1])]
-    return seq
+    from signvla.landmarks.convention import canonicalize
+
+    return canonicalize(seq)
 
 
 def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:
     root = Path(root)
-    csv_path = root / "train.csv"
+    csv_path = root / (config.csv or "train.csv")
     if not csv_path.is_file():
-        raise InputError(f"{root} is not GISLR: train.csv not found")
+        found = sorted(p.name for p in root.glob("*.csv")) if root.is_dir() else []
+        raise InputError(f"{root} is not GISLR: {config.csv or 'train.csv'} not found"
+                         f"{f' (csv files there: {found}; pass --csv NAME)' if found else ''}")
     with open(csv_path, newline="", encoding="utf-8") as f:
         reader = csv.DictReader(f)
         missing = [c for c in CSV_COLUMNS if c not in (reader.fieldnames or [])]

@@ -18,6 +18,7 @@ from signvla._optional import require
 from signvla.data.adapters.common import AdapterConfig, GlossMapper, finish, place_video
 from signvla.data.dataset import Sample
 from signvla.errors import InputError
+from signvla.files import atomic_path
 
 JSON_NAME = "WLASL_v0.3.json"
 _SPLIT = {"train": "train", "val": "val", "test": "test"}
@@ -40,25 +41,39 @@ def trim_video(src: Path, dst: Path, start: int, end: int) -> int:
         raise InputError(f"cannot open video {src}")
     fps = cap.get(cv2.CAP_PROP_FPS) or 25.0
     cap.set(cv2.CAP_PROP_POS_FRAMES, max(0, start - 1))
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(f".{dst.stem}.tmp{dst.suffix}")
     writer, n, i = None, 0, max(1, start)
-    while end < 0 or i <= end:
-        ok, frame = cap.read()
-        if not ok:
-            break
-        if writer is None:
-            h, w = frame.shape[:2]
-            writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-        writer.write(frame)
-        n += 1
-        i += 1
-    cap.release()
-    if writer is None:
-        raise InputError(f"{src}: no frames in range {start}..{end}")
-    writer.release()
-    tmp.replace(dst)
+    try:
+        with atomic_path(dst, suffix=dst.suffix) as tmp:
+            while end < 0 or i <= end:
+                ok, frame = cap.read()
+                if not ok:
+                    break
+                if writer is None:
+                    h, w = frame.shape[:2]
+                    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps,
+                                             (w, h))
+                writer.write(frame)
+                n += 1
+                i += 1
+            if writer is None:
+                raise InputError(f"{src}: no frames in range {start}..{end}")
+            writer.release()
+    finally:
+        cap.release()
     return n
+
+
+def _nested(entries: list, path: Path) -> list:
+    """WLASL's nested list, also from a *flat* list of instances that each carry their gloss
+    (``[{"gloss", "video_id", "signer_id", ...}]``, what many WLASL subsets ship)."""
+    if not entries or not all(isinstance(e, dict) and "instances" not in e and "gloss" in e
+                              and "video_id" in e for e in entries):
+        return entries
+    by: dict[str, list] = {}
+    for e in entries:
+        by.setdefault(str(e["gloss"]), []).append(
+            {"signer_id": e.get("signer_id", f"video:{e['video_id']}"), **e})
+    return [{"gloss": g, "instances": v} for g, v in by.items()]
 
 
 def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:
@@ -70,6 +85,7 @@ def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:
         raise InputError(f"{path}: not valid JSON: {exc}") from None
     if not isinstance(entries, list):
         raise InputError(f"{path}: expected a list of gloss entries")
+    entries = _nested(entries, path)
     mapper = GlossMapper(config)
     samples: list[Sample] = []
     missing, trimmed = [], 0
@@ -88,6 +104,8 @@ def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:
             except (KeyError, TypeError, ValueError) as exc:
                 raise InputError(f"{path}: bad instance of {entry['gloss']!r}: {exc}") from None
             src = base / "videos" / f"{vid}.mp4"
+            if not src.is_file() and (base / f"{vid}.mp4").is_file():
+                src = base / f"{vid}.mp4"  # a flat folder: the videos beside the JSON
             if not src.is_file():
                 missing.append(vid)
                 continue

@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from signvla.data.dataset import Sample, assign_signer_splits, write_splits
 from signvla.errors import InputError
+from signvla.files import atomic_write_text
 from signvla.landmarks.sequence import LandmarkSequence
 from signvla.vocab import VOCABULARIES
 
@@ -67,14 +67,6 @@ class SynthConfig:
                 raise InputError(f"vocabulary {self.vocab!r}: {exc.args[0]}") from None
 
 
-def _atomic_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def _loads_ok(path: Path) -> bool:
     try:
         LandmarkSequence.load(path)
@@ -105,7 +97,7 @@ def generate_dataset(out: str | os.PathLike, config: SynthConfig,
     elif (root / "splits.csv").exists():
         raise InputError(f"{root} already holds a data set that was not made by 'signvla synth'; "
                          f"choose an empty --out")
-    _atomic_text(manifest, json.dumps({"config": cfg, "synthetic": True, "complete": False}, indent=1))
+    atomic_write_text(manifest, json.dumps({"config": cfg, "synthetic": True, "complete": False}, indent=1))
 
     from signvla.vocab import get_vocabulary
 
@@ -156,7 +148,7 @@ def generate_dataset(out: str | os.PathLike, config: SynthConfig,
             renderer.close()
     write_splits(root, samples)
     counts = {sp: sum(1 for s in samples if s.split == sp) for sp in ("train", "val", "test")}
-    _atomic_text(manifest, json.dumps({"config": cfg, "synthetic": True, "complete": True,
+    atomic_write_text(manifest, json.dumps({"config": cfg, "synthetic": True, "complete": True,
                                        "counts": counts, "glosses": list(glosses),
                                        "signers": {s.signer_id: {"split": split_of[s.signer_id],
                                                                  "left_handed": s.left_handed}

@@ -258,15 +258,25 @@ class HandRenderer:
             frame = np.clip(noisy, 0, 255).astype(np.uint8)
         return frame
 
-    def render(self, perf: Performance, rng: np.random.Generator | None = None) -> np.ndarray:
-        """All frames (T, H, W, 3) uint8 of a performance, as the camera records them."""
+    def render(self, perf: Performance, rng: np.random.Generator | None = None,
+               progress=None) -> np.ndarray:
+        """All frames (T, H, W, 3) uint8 of a performance, as the camera records them.
+        ``progress(total) -> bar`` (:func:`signvla.console.bar_factory`) shows the slow part:
+        about 0.15-0.3 s a frame on a CPU."""
         if perf.signer.signer_id != self.signer.signer_id:
             raise SignVLAError(f"renderer was built for {self.signer.signer_id}, "
                                f"not {perf.signer.signer_id}")
         cam = self.signer.camera
         out = np.empty((len(perf), cam.height, cam.width, 3), np.uint8)
-        for i in range(len(perf)):
-            out[i] = self.capture(perf.joints[i], perf.elbows[i], perf.shoulders, rng)
+        bar = progress(len(perf)) if progress is not None else None
+        try:
+            for i in range(len(perf)):
+                out[i] = self.capture(perf.joints[i], perf.elbows[i], perf.shoulders, rng)
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            if bar is not None:
+                bar.close()
         return out
 
     def close(self) -> None:

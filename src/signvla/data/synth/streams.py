@@ -9,7 +9,6 @@ in ``Stream.truth.meta["segments"]``.
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ from signvla.data.synth.variation import (
     get_noise,
 )
 from signvla.errors import InputError
+from signvla.files import atomic_path
 from signvla.landmarks.sequence import LandmarkSequence
 from signvla.vocab import IDLE
 
@@ -71,12 +71,14 @@ def generate_stream(glosses: str | list[str], signer: Signer | int | str | None 
                     seed: int = 0, rep: int = 0, render: bool = False,
                     gap: tuple[float, float] = (0.5, 1.2), lead: tuple[float, float] = (0.6, 1.0),
                     noise: TrackingNoise | str | None = None,
-                    variation: SampleVariation | None = None, optics: bool | None = None) -> Stream:
+                    variation: SampleVariation | None = None, optics: bool | None = None,
+                    progress=None) -> Stream:
     """Signs one after another separated by idle gaps of ``gap`` seconds (drawn per gap; IDLE
     variants drawn too), with ``lead`` seconds of idle before the first and after the last.
 
     ``noise`` degrades the landmark truth like MediaPipe would (rendered frames never are);
-    ``optics`` is the renderer's lens switch (None: the renderer's default)."""
+    ``optics`` is the renderer's lens switch (None: the renderer's default); ``progress(total)
+    -> bar`` shows the rendering."""
     gl = parse_glosses(glosses)
     s = resolve_signer(signer, seed)
     if not (0 <= gap[0] <= gap[1]) or not (0 <= lead[0] <= lead[1]):
@@ -107,7 +109,8 @@ def generate_stream(glosses: str | list[str], signer: Signer | int | str | None 
         from signvla.data.synth.render import HandRenderer
 
         with HandRenderer(s, optics=optics) as r:
-            frames = r.render(perf, rng=sample_rng(s, " ".join(gl), rep, "render"))
+            frames = r.render(perf, rng=sample_rng(s, " ".join(gl), rep, "render"),
+                              progress=progress)
     return Stream(gl, perf, truth, perf.segments, frames)
 
 
@@ -177,19 +180,6 @@ def _check_frames(frames: np.ndarray) -> np.ndarray:
     return f
 
 
-def _atomic(path: Path, write) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 def write_mp4(frames: np.ndarray, path: str | os.PathLike, fps: float = FPS) -> Path:
     """RGB frames to an MP4 (OpenCV's MPEG-4 Part 2 'mp4v'), written atomically."""
     from signvla._optional import require
@@ -208,7 +198,10 @@ def write_mp4(frames: np.ndarray, path: str | os.PathLike, fps: float = FPS) -> 
         finally:
             vw.release()
 
-    return _atomic(Path(path), write)
+    path = Path(path)
+    with atomic_path(path, suffix=path.suffix) as tmp:
+        write(str(tmp))
+    return path
 
 
 def write_y4m(frames: np.ndarray, path: str | os.PathLike, fps: int = 30) -> Path:
@@ -225,7 +218,10 @@ def write_y4m(frames: np.ndarray, path: str | os.PathLike, fps: int = 30) -> Pat
                 out.write(b"FRAME\n")
                 out.write(rgb_to_i420(frame).tobytes())
 
-    return _atomic(Path(path), write)
+    path = Path(path)
+    with atomic_path(path, suffix=path.suffix) as tmp:
+        write(str(tmp))
+    return path
 
 
 # Y4M frames are BT.601 in video ("limited", studio) range: Y 16..235, U/V 16..240. Chromium's

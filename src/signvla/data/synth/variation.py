@@ -194,6 +194,9 @@ NOISE_PRESETS: dict[str, TrackingNoise] = {
     "none": TrackingNoise(0, 0, 0, 0, 0, (1, 1), 0, (1, 1), (1.0, 1.0)),
     "mediapipe": TrackingNoise(),
     "heavy": TrackingNoise(0.005, 0.008, 0.008, 0.004, 0.08, (2, 10), 0.02, (2, 8), (0.6, 0.95)),
+    # MediaPipe on real video (issue 18): hands missing in about 35 % of the hand-frames
+    # (bursts start with p 0.09, 2-8 frames long), noisier z, occasional swaps
+    "real": TrackingNoise(0.004, 0.006, 0.015, 0.004, 0.09, (2, 8), 0.01, (1, 5), (0.6, 0.95)),
 }
 
 

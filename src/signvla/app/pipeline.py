@@ -1,0 +1,36 @@
+"""The standard sign side, assembled: MediaPipe Hands + recognizer + buffer + YES/NO/STOP.
+
+It lives in the app layer because it joins two stages: the sign side (``signvla.stream``) and
+the language stage's :class:`signvla.language.session.ControlSession`. ``signvla stream``,
+``signvla demo``, ``signvla run`` and ``signvla serve`` all build their pipeline here.
+"""
+
+from __future__ import annotations
+
+
+def build_pipeline(checkpoint: str, scene: str, preset: str, confirm: str, stride: int = 1,
+                   threshold: float | None = None, mirrored: bool = False, aspect: float = 1.0,
+                   pipelined: bool = True):
+    """The standard sign side: MediaPipe Hands + recognizer + paper buffer + YES/NO/STOP.
+
+    ``pipelined`` is what :meth:`~signvla.stream.live.SignPipeline.run` does by default: the
+    landmarks of frame t+1 on their own thread while frame t goes through features / model /
+    buffer (False: every stage on the caller's thread)."""
+    from signvla.landmarks.extractors import ExtractorConfig, make_extractor
+    from signvla.language.session import ControlSession, get_control_preset
+    from signvla.recognition.predict import load_recognizer
+    from signvla.stream.live import SignPipeline
+    from signvla.stream.recognizer import StreamConfig
+    from signvla.stream.stabilizer import get_preset
+
+    rec = load_recognizer(checkpoint, threads=1)
+    overrides = {} if threshold is None else {"threshold": threshold}
+    stab = get_preset(preset, **overrides)
+    session = ControlSession(scene, get_control_preset("confirm" if confirm == "yes"
+                                                       else "no-confirm"))
+    extractor = make_extractor(ExtractorConfig(kind="hands", mirrored=mirrored))
+    return SignPipeline(extractor, rec, stab, session, StreamConfig(stride=stride), aspect,
+                        pipelined=pipelined)
+
+
+__all__ = ["build_pipeline"]

@@ -1,0 +1,137 @@
+"""`signvla stream`: live or recorded video -> committed glosses -> instructions.
+
+In the app layer (not ``signvla.stream``) because the pipeline it drives includes the language
+stage's YES/NO/STOP session (:func:`signvla.app.pipeline.build_pipeline`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from signvla.console import info, to_json, warn
+from signvla.recognition.predict import DEFAULT_CHECKPOINT, checkpoint_help
+
+
+def add_stream_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--source", default="webcam:0",
+                   help="webcam:N, a video file or an image folder (default webcam:0)")
+    p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help=checkpoint_help())
+    p.add_argument("--scene", default="object",
+                   help="scene whose objects and tasks commands are validated against")
+    p.add_argument("--preset", default="live",
+                   help="stability buffer preset: live (paper + no double commits; default), paper, responsive, strict")
+    p.add_argument("--threshold", type=float, default=None,
+                   help="override the buffer's confidence threshold")
+    p.add_argument("--stride", type=int, default=1, help="run the model every N frames")
+    p.add_argument("--confirm", choices=("yes", "none"), default="yes",
+                   help="'yes': commands wait for the YES sign; 'none': execute at once")
+    p.add_argument("--mirrored", action="store_true",
+                   help="the frames are selfie-mirrored (most webcam previews are not)")
+    p.add_argument("--top", type=int, default=3, help="probabilities shown per frame")
+    p.add_argument("--headless", action="store_true", help="no window (for servers)")
+    p.add_argument("--out", default=None, metavar="FILE",
+                   help="write the annotated video to this file (.mp4)")
+    p.add_argument("--record-probs", default=None,
+                   help="save the probability stream (.npz) for exact offline replay")
+    p.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
+    p.add_argument("--sequential", action="store_true",
+                   help="every stage on one thread, one frame after another (default: decoding "
+                        "and MediaPipe on threads of their own, overlapping the rest)")
+
+
+def cmd_stream(args: argparse.Namespace) -> dict:
+    from signvla.app.checks import check_app_names, check_file_out, check_scene
+    from signvla.app.pipeline import build_pipeline
+    from signvla.sources import open_source
+    from signvla.stream.live import event_to_dict
+    from signvla.stream.overlay import draw_hands, draw_panel
+
+    check_file_out("--out", args.out, (".mp4",))
+    check_scene(args.scene)
+    check_app_names(checkpoint=args.checkpoint, preset=args.preset, source=args.source)
+    src = open_source(args.source)
+    w, h = src.size
+    pipe = build_pipeline(args.checkpoint, args.scene, args.preset, args.confirm, args.stride,
+                          args.threshold, args.mirrored, aspect=(w / h) if w and h else 1.0,
+                          pipelined=not args.sequential)
+    show = not args.headless
+    if show and not os.environ.get("DISPLAY"):
+        warn("no DISPLAY: running headless (use --out to write the annotated video)")
+        show = False
+    cv2 = None
+    writer = None
+    if show or args.out:
+        from signvla._optional import require
+
+        cv2 = require("cv2")
+    if args.out:
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        writer = cv2.VideoWriter(args.out, cv2.VideoWriter_fourcc(*"mp4v"), src.fps or 30.0, (w, h))
+    info(f"streaming {src.name} ({w}x{h} @ {src.fps:g} fps) with {args.checkpoint}")
+    t_start = time.perf_counter()
+    instruction = ""
+    status = ""
+    # Decoding and MediaPipe run ahead on their own threads (lossless for a file; a webcam drops
+    # its oldest waiting frame when we fall behind); frames still arrive here in order.
+    try:
+        with pipe.run(src) as run:
+            for frame, out in run:
+                if out.commit is not None:
+                    c = out.commit
+                    info(f"commit {c.gloss} at frame {c.frame} (t={c.t:.2f}s, p={c.confidence:.2f})")
+                    if args.json:
+                        sys.stdout.write(to_json({"event": "commit", **c.to_dict()}) + "\n")
+                        sys.stdout.flush()
+                for ev in out.events:
+                    d = event_to_dict(ev)
+                    if d["event"] in ("InstructionConfirmed",):
+                        instruction = d.get("instruction", "")
+                        info(f"instruction confirmed: {instruction!r}")
+                    elif d["event"] == "Stop":
+                        instruction = ""
+                        info("STOP")
+                    elif d["event"] == "CommandPending":
+                        status = f"pending: {d.get('instruction', '')} (YES / NO?)"
+                        info(status)
+                    elif d["event"] == "Rejected":
+                        status = f"rejected: {d.get('reason', '')}"
+                        info(status)
+                if cv2 is not None:
+                    img = frame.image.copy()
+                    draw_hands(img, out.hands.landmarks, out.hands.present)
+                    draw_panel(img, pipe.top(args.top), [c.gloss for c in pipe.commits], status, instruction)
+                    bgr = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+                    if writer is not None:
+                        writer.write(bgr)
+                    if show:
+                        cv2.imshow("SignVLA", bgr)
+                        if cv2.waitKey(1) & 0xFF in (27, ord("q")):
+                            break
+                if args.max_frames and pipe.frames >= args.max_frames:
+                    break
+    finally:
+        src.close()
+        if writer is not None:
+            writer.release()
+        if show and cv2 is not None:
+            cv2.destroyAllWindows()
+        pipe.extractor.close()
+    wall = time.perf_counter() - t_start
+    if args.record_probs:
+        pipe.probability_stream().save(args.record_probs)
+    s = pipe.summary()
+    cur = pipe.session.current if pipe.session is not None else None
+    result = {"ok": True, "source": src.name, "checkpoint": args.checkpoint, **s,
+              "instruction": cur.instruction if cur else None,
+              "wall_s": wall, "fps": pipe.frames / wall if wall > 0 else 0.0,
+              "annotated_video": args.out}
+    info(f"{pipe.frames} frames in {wall:.1f}s ({result['fps']:.1f} fps); glosses: "
+         f"{' '.join(s['glosses']) or '(none)'}; instruction: {result['instruction']!r}")
+    dropped = s.get("pipeline", {}).get("dropped_total", 0)
+    if dropped:
+        warn(f"{dropped} camera frames dropped: the sign side fell behind the camera "
+             f"({s['pipeline']['dropped']})")
+    return result

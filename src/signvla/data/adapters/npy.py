@@ -1,0 +1,194 @@
+"""Per-frame ``.npy`` landmark vectors, the layout of the common MediaPipe tutorials.
+
+``ROOT/GLOSS/SEQ/FRAME.npy`` (one sequence per SEQ folder, frames in natural order), or
+``ROOT/GLOSS/FRAME.npy`` (a flat folder of single frames, cut into clips of ``clip_frames``
+consecutive frames). Each file is one frame's vector, MediaPipe image coordinates:
+
+===========  =================================================================================
+values       layout
+===========  =================================================================================
+1662         Holistic: pose 33 x (x, y, z, visibility), face 468 x 3, left hand 21 x 3,
+             right hand 21 x 3 (the "extract_keypoints" of the MediaPipe action tutorials)
+170          reduced Holistic: 11 pose points (0, 11-16, 23-26) x 4, left hand, right hand
+258          Holistic without the face: pose 33 x 4, left hand, right hand
+126          left hand, right hand
+63           one hand (``hand`` says which: right by default)
+===========  =================================================================================
+
+An absent hand is 63 zeros (that is how the tutorials write it). Holistic names the hands
+by the body, the signer's own for an un-mirrored camera; ``mirrored`` swaps and flips
+(x -> 1 - x) selfie recordings. All-zero frames at the end of a sequence are padding and are
+dropped. A frame whose hand block is not MediaPipe output (exact zeros inside a found hand,
+all 21 points at one place, most points outside the image, or a whole hand at the image's
+corner, where jitter added to an absent hand's zeros puts it) marks a sequence as
+*implausible*: such sequences come from augmentation scripts that write jittered copies into
+the same layout, and are skipped (counted in the report) unless ``keep_implausible``.
+
+No signer ids are stored in this layout: each sequence (each clip of a flat folder) is its
+own group, and the report says ``signer_disjoint: false``.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from signvla.data.adapters.common import AdapterConfig, GlossMapper, finish
+from signvla.data.dataset import Sample
+from signvla.errors import InputError
+from signvla.landmarks.convention import canonicalize
+from signvla.landmarks.sequence import NUM_HAND_LANDMARKS, NUM_POSE_LANDMARKS, LandmarkSequence
+
+EXTRACTOR = "npy-mediapipe-vectors"
+#: pose points kept by the 170-value layout, in order
+REDUCED_POSE = (0, 11, 12, 13, 14, 15, 16, 23, 24, 25, 26)
+LAYOUTS = {1662: "holistic", 258: "holistic-noface", 170: "holistic-reduced", 126: "hands",
+           63: "one-hand"}
+
+
+def _natural(p: Path) -> tuple:
+    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.stem))
+
+
+def split_vector(frames: np.ndarray, hand: str = "right"
+                 ) -> tuple[np.ndarray, np.ndarray | None]:
+    """(T, D) vectors -> hands (T, 2, 21, 3) and pose (T, 33, 4) or None."""
+    t, d = frames.shape
+    if d not in LAYOUTS:
+        raise InputError(f"frame vectors of {d} values; expected one of "
+                         f"{', '.join(f'{k} ({v})' for k, v in LAYOUTS.items())}")
+    hands = np.zeros((t, 2, NUM_HAND_LANDMARKS, 3))
+    pose = None
+    if d == 63:
+        hands[:, 1 if hand == "right" else 0] = frames.reshape(t, 21, 3)
+        return hands, None
+    hands[:] = frames[:, -126:].reshape(t, 2, 21, 3)
+    if d in (1662, 258):
+        pose = frames[:, :132].reshape(t, NUM_POSE_LANDMARKS, 4)
+    elif d == 170:
+        pose = np.zeros((t, NUM_POSE_LANDMARKS, 4))
+        pose[:, list(REDUCED_POSE)] = frames[:, :44].reshape(t, len(REDUCED_POSE), 4)
+    if pose is not None:
+        pose = pose.copy()
+        pose[..., 3] = np.where(np.abs(pose[..., :3]).sum(-1) > 0, np.clip(pose[..., 3], 0, 1), 0)
+    return hands, pose
+
+
+def implausible_frames(hands: np.ndarray) -> int:
+    """Frames with a hand block that MediaPipe cannot have written (see the module doc)."""
+    absent = (hands == 0.0).all(axis=(2, 3))
+    partly = (hands[..., :2] == 0.0).any(axis=(2, 3)) & ~absent  # a wrist z may be exactly 0
+    pts = hands[..., :2]
+    size = np.linalg.norm(pts[:, :, 9] - pts[:, :, 0], axis=-1)
+    collapsed = ~absent & (np.ptp(pts, axis=2).max(axis=-1) < 1e-6)
+    outside = ~absent & (((pts < -0.05) | (pts > 1.05)).any(axis=-1).sum(axis=-1) > 10)
+    tiny = ~absent & (size < 1e-4)
+    corner = ~absent & (np.abs(pts.mean(axis=2)) < 0.06).all(axis=-1)  # jitter around (0, 0)
+    return int((partly | collapsed | outside | tiny | corner).any(axis=1).sum())
+
+
+def read_npy_clip(files: list[Path], hand: str = "right", mirrored: bool = False,
+                  fps: float = 30.0, meta: dict | None = None) -> tuple[LandmarkSequence, int]:
+    """One sequence of per-frame vector files; (sequence, implausible frame count)."""
+    vecs = []
+    for f in files:
+        try:
+            v = np.load(f, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read {f}: {exc}") from None
+        vecs.append(np.asarray(v, np.float64).reshape(-1))
+    if not vecs:
+        raise InputError("no frames")
+    if len({v.size for v in vecs}) > 1:
+        raise InputError(f"frames of different lengths {sorted({v.size for v in vecs})} "
+                         f"in {files[0].parent}")
+    frames = np.stack(vecs)
+    if not np.isfinite(frames).all():
+        frames = np.nan_to_num(frames, nan=0.0, posinf=0.0, neginf=0.0)
+    keep = len(frames)
+    while keep > 0 and not frames[keep - 1].any():  # trailing padding
+        keep -= 1
+    if keep == 0:
+        raise InputError(f"{files[0].parent}: every frame is zeros (no landmarks)")
+    # a one-hand vector names the signer's hand; a mirrored recording shows it in the other
+    # slot, which mirrored() below swaps back
+    slot_hand = ("left" if hand == "right" else "right") if mirrored else hand
+    hands, pose = split_vector(frames[:keep], slot_hand)
+    bad = implausible_frames(hands)
+    present = ~(hands == 0.0).all(axis=(2, 3))
+    seq = LandmarkSequence(hands.astype(np.float32), present, present.astype(np.float32), None,
+                           fps, str(files[0].parent), f"{EXTRACTOR}-{LAYOUTS[frames.shape[1]]}",
+                           (0, 0), dict(meta or {}),
+                           None if pose is None else pose.astype(np.float32))
+    if mirrored:
+        seq = seq.mirrored()
+    return canonicalize(seq), bad
+
+
+def _clips(gloss_dir: Path, clip_frames: int) -> list[tuple[str, list[Path]]]:
+    seq_dirs = sorted((d for d in gloss_dir.iterdir() if d.is_dir()), key=_natural)
+    if seq_dirs:
+        return [(d.name, sorted(d.glob("*.npy"), key=_natural)) for d in seq_dirs]
+    flat = sorted(gloss_dir.glob("*.npy"), key=_natural)
+    return [(f"{i // clip_frames:04d}", flat[i:i + clip_frames])
+            for i in range(0, len(flat) - clip_frames + 1, clip_frames)]
+
+
+def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:
+    from dataclasses import replace
+
+    hand, clip_frames, keep_implausible = config.hand, config.clip_frames, config.keep_implausible
+    root = Path(root)
+    if not root.is_dir():
+        raise InputError(f"folder not found: {root}")
+    if hand not in ("left", "right"):
+        raise InputError(f"unknown hand {hand!r}; choose one of: left, right")
+    gloss_dirs = sorted(d for d in root.iterdir() if d.is_dir() and d.resolve() != out.resolve())
+    if not gloss_dirs:
+        raise InputError(f"{root} has no GLOSS/ sub-folders (expected ROOT/GLOSS/SEQ/FRAME.npy)")
+    mapper = GlossMapper(config)
+    samples: list[Sample] = []
+    failures: list[dict] = []
+    implausible: dict[str, int] = {}
+    layouts: dict[str, int] = {}
+    for d in gloss_dirs:
+        gloss = mapper(d.name)
+        if gloss is None:
+            continue
+        clips = _clips(d, clip_frames)
+        for name, files in clips:
+            if not files:
+                continue
+            if not mapper.admit(gloss):
+                break
+            rel = Path("landmarks") / d.name / f"{name}.npz"
+            group = f"{d.name}/{name}"
+            try:
+                seq, bad = read_npy_clip(files, hand, config.mirrored, config.fps,
+                                         {"gloss": gloss, "participant": group,
+                                          "sequence": f"{d.name}/{name}"})
+            except InputError as exc:
+                failures.append({"input": str(d / name), "reason": str(exc)})
+                mapper.kept[gloss] -= 1
+                continue
+            if bad > 0.1 * len(seq) and not keep_implausible:
+                implausible[f"{d.name}/{name}"] = bad
+                mapper.kept[gloss] -= 1
+                continue
+            layouts[seq.extractor] = layouts.get(seq.extractor, 0) + 1
+            seq.save(out / rel)
+            samples.append(Sample(participant=group, video="", gloss=gloss, split="train",
+                                  landmarks=rel.as_posix()))
+    rep = finish("npy", root, out, samples, mapper, replace(config, splits="signer"),
+                 {"layouts": layouts, "failed": len(failures), "failures": failures[:20],
+                  "skipped_implausible": len(implausible),
+                  "implausible_examples": dict(list(implausible.items())[:10]),
+                  "mirrored": config.mirrored, "hand": hand})
+    rep["signer_disjoint"] = False  # the layout stores no signer ids
+    return rep
+
+
+__all__ = ["LAYOUTS", "convert", "implausible_frames", "read_npy_clip", "split_vector"]

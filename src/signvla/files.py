@@ -1,0 +1,74 @@
+"""Atomic file writes: a reader (or a resumed job) sees the old file or the new one, never half.
+
+Every long job in SignVLA resumes from what it wrote; a file cut off by a crash or Ctrl-C would
+poison the resume. So every result file is written to a temporary sibling in the same folder
+(same file system, so ``os.replace`` is atomic) and renamed over the target only once complete.
+Temporaries keep the target's suffix, because writers such as ``np.savez``, imageio and
+matplotlib pick their format from it, and end up with ordinary permissions (``mkstemp`` makes
+0600, which surprised users sharing outputs).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, mode: int = 0o666,
+                suffix: str | None = None) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on success it replaces ``path``, on an
+    exception it is removed and ``path`` is left as it was.
+
+    The temporary has ``path``'s suffix(es), so ``np.savez(tmp, ...)`` or
+    ``imageio.imwrite(tmp, ...)`` write the intended format. ``mode`` (before the umask) is the
+    final file's permission. ``suffix`` overrides the temporary's suffix, for a target whose
+    name has none (or the wrong one) but whose writer needs it, e.g. ``".npz"`` for
+    ``np.savez``, which would otherwise append ``.npz`` to the temporary's name."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if suffix is None:
+        suffix = "".join(path.suffixes) or ".tmp"
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=suffix)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        os.chmod(tmp, mode & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically; returns the path."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    return Path(path)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8") -> Path:
+    """Write ``text`` to ``path`` atomically; returns the path."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding=encoding)
+    return Path(path)
+
+
+def atomic_write_json(path: str | os.PathLike, obj: Any, indent: int | None = 2) -> Path:
+    """Write ``obj`` as JSON (numpy values, ``to_dict()`` objects and paths allowed) atomically,
+    with a trailing newline; returns the path."""
+    from signvla.console import to_json
+
+    return atomic_write_text(path, to_json(obj, indent=indent) + "\n")

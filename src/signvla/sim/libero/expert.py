@@ -1,0 +1,357 @@
+"""The scripted expert on real LIBERO: LIBERO's task (its BDDL goal) -> a plan of primitives
+(pick-and-place into / onto, open a drawer, turn on the stove, push), executed by the tabletop
+expert's controller (:class:`signvla.sim.expert.ScriptedPolicy`) with LIBERO's geometry.
+
+Everything it knows comes from the observation's privileged keys, which
+:class:`signvla.sim.libero.adapter.LiberoEnv` reads from the MuJoCo model: poses
+(``<name>_pos`` / ``_quat``), each body's box in its own frame (``<name>_bbox``: grasp heights and
+widths of the scanned meshes, the basket's opening), region sites (``<site>_pos`` / ``_size``)
+and fixture joints (``<joint>_qpos``). It never reads images.
+
+The scanned objects' frames are not upright (a bottle's long axis is often its local y), so each
+step turns every object into the upright box the tabletop controller expects: world centre of
+its box, the world-vertical half height, the two horizontal sides and the yaw of the first.
+
+Which task: the instruction is looked up among the LIBERO suites' ``task.language`` prompts (the
+first suite whose task's objects are all in the observation), and the task's BDDL goal decides
+the plan; :func:`plan_for_goal` returns None for goals no primitive covers (``sim list`` marks
+those tasks).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cache
+from typing import Any
+
+import numpy as np
+
+from signvla.policy.base import NOOP_ACTION, Observation, PolicyError
+from signvla.sim.expert import ExpertConfig, ScriptedPolicy, _quat_xyzw_to_mat
+from signvla.sim.objects import Geom, ObjectSpec
+
+# Suites searched for an instruction, in this order (libero_90 last: it repeats scenes).
+SEARCH_ORDER = ("libero_object", "libero_spatial", "libero_goal", "libero_10", "libero_90")
+
+
+# Region sites an object can be set down on (BDDL "on" targets that are sites, not objects).
+PLACE_REGIONS = ("_cook_region", "_top_side")
+PUSH_ONLY = ("plate_1",)  # LIBERO-Goal pushes the plate (too flat to grasp); no push primitive yet
+RIM_INSET = 0.012  # metres: a rim grasp closes this far inside the rim's outer edge
+RIM_DEPTH = 0.02  # ... and this far below its top
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Distance from point ``p`` to the segment ``a``-``b`` (xy)."""
+    ab = b - a
+    t = float(np.clip((p - a) @ ab / max(float(ab @ ab), 1e-9), 0.0, 1.0))
+    return float(np.linalg.norm(p - (a + t * ab)))
+
+
+@dataclass(frozen=True)
+class Step:
+    """One primitive of a plan."""
+
+    kind: str  # "in" | "on" (pick ``object``, release it in/on ``target``) | "open" | "turn_on" | "push"
+    object: str  # LIBERO instance name (``butter_1``), a drawer's region, or the stove
+    target: str | None = None  # body or region site it goes to
+
+    @property
+    def relation(self) -> str:  # the tabletop controller's Goal field
+        return self.kind
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A LIBERO task and the primitives that achieve its goal."""
+
+    suite: str
+    task_id: int
+    instruction: str
+    goal: tuple[tuple[str, ...], ...]  # the BDDL goal predicates
+    steps: tuple[Step, ...]
+
+
+@dataclass
+class _Bound:
+    """What the tabletop controller calls a task: ``.goal.object`` / ``.relation`` / ``.target``."""
+
+    goal: Step
+    plan: Plan = field(repr=False)
+
+
+def plan_for_goal(goal: tuple[tuple[str, ...], ...], objects: tuple[str, ...]) -> tuple[Step, ...] | None:
+    """The primitives for a BDDL goal (a conjunction, done in order), or None where a predicate
+    has no primitive yet. ``objects``: the task's object instance names (not fixtures)."""
+    steps: list[Step] = []
+    for pred in goal:
+        name = pred[0].lower()
+        if name in ("in", "on") and len(pred) == 3:
+            what, where = pred[1], pred[2]
+            if what not in objects:
+                return None
+            if where.endswith("_contain_region"):  # the basket's inside
+                steps.append(Step("in", what, where[: -len("_contain_region")]))
+            elif where in objects:
+                steps.append(Step(name, what, where))
+            elif name == "on" and where.endswith(PLACE_REGIONS) and what not in PUSH_ONLY:
+                steps.append(Step("on", what, where))  # a region site: the stove, the cabinet top
+            else:
+                return None  # inside drawers, pushing, the rack: not covered yet
+        else:
+            return None
+    return tuple(steps) or None
+
+
+@cache
+def _goal_of(suite: str, task_id: int) -> tuple[tuple[str, ...], ...]:
+    from signvla.sim.libero.adapter import bddl_path
+    from signvla.sim.libero.compat import import_libero
+
+    problem = import_libero().envs.bddl_utils.robosuite_parse_problem(str(bddl_path(suite, task_id)))
+    return tuple(tuple(str(x) for x in p) for p in problem["goal_state"])
+
+
+@cache
+def task_plan(suite: str, task_id: int) -> Plan:
+    """The plan of one LIBERO task (``steps`` empty: the expert does not cover it)."""
+    from signvla.sim.libero.adapter import libero_task_specs
+
+    spec = libero_task_specs(suite)[task_id]
+    goal = _goal_of(suite, task_id)
+    objects = tuple(n for n in spec.objects if _is_object_name(n))
+    steps = plan_for_goal(goal, objects)
+    return Plan(suite, task_id, spec.instruction, goal, steps or ())
+
+
+def _is_object_name(name: str) -> bool:
+    return name != "floor" and not name.startswith(("wooden_cabinet", "flat_stove", "wine_rack",
+                                                     "white_cabinet", "microwave", "main_table"))
+
+
+def covered(suite: str, task_id: int) -> bool:
+    """Does the scripted expert have a plan for this LIBERO task?"""
+    return bool(task_plan(suite, task_id).steps)
+
+
+def find_plan(obs: Observation, instruction: str) -> Plan:
+    """The plan for ``instruction`` in the scene ``obs`` shows (PolicyError if none)."""
+    from signvla.sim.libero.adapter import libero_task_specs
+
+    norm = " ".join(instruction.lower().split())
+    for suite in SEARCH_ORDER:
+        for spec in libero_task_specs(suite):
+            if spec.instruction != norm:
+                continue
+            if not all(f"{n}_pos" in obs for n in spec.objects if _is_object_name(n)):
+                continue  # the same words in another suite's scene
+            plan = task_plan(suite, spec.task_id)
+            if not plan.steps:
+                raise PolicyError(f"scripted expert has no plan for LIBERO {suite} task "
+                                  f"{spec.task_id} ({norm!r}; goal {plan.goal})")
+            return plan
+    raise PolicyError(f"scripted expert knows no LIBERO task with instruction {instruction!r} "
+                      "in this scene")
+
+
+def is_libero_observation(obs: Observation) -> bool:
+    """LIBERO's observations carry ``object-state`` and ``<name>_<n>_to_robot0_eef_pos``."""
+    return "object-state" in obs or any(k.endswith("_to_robot0_eef_pos") for k in obs)
+
+
+@dataclass(frozen=True)
+class Upright:
+    """An object seen as the tabletop controller expects it: an upright box."""
+
+    spec: ObjectSpec  # half sizes (side a, side b, vertical), role
+    centre: np.ndarray  # world centre of its box
+    quat: np.ndarray  # (x, y, z, w): rotation about world z by the yaw of side a
+
+    @property
+    def bottom(self) -> float:
+        return float(self.centre[2] - self.spec.half_size[2])
+
+    @property
+    def top(self) -> float:
+        return float(self.centre[2] + self.spec.half_size[2])
+
+
+def upright(name: str, obs: Observation, role: str = "graspable") -> Upright:
+    """The upright box of body ``name`` from its pose and its body-frame box."""
+    try:
+        pos = np.asarray(obs[f"{name}_pos"], dtype=float)
+        quat = np.asarray(obs[f"{name}_quat"], dtype=float)
+        box = np.asarray(obs[f"{name}_bbox"], dtype=float)
+    except KeyError as exc:
+        raise PolicyError(f"scripted expert needs privileged key {exc} (LiberoConfig(privileged=True))") from None
+    r = _quat_xyzw_to_mat(quat)
+    lo, hi = box[:3], box[3:]
+    half = np.maximum((hi - lo) / 2, 1e-3)
+    centre = pos + r @ ((lo + hi) / 2)
+    up = int(np.argmax(np.abs(r[2])))
+    a, b = (i for i in range(3) if i != up)
+    vertical = float(np.abs(r[2]) @ half)
+    yaw = float(np.arctan2(r[1, a], r[0, a]))
+    sides = (float(half[a]), float(half[b]), vertical)
+    interior = (max(sides[0] - 0.012, 0.01), max(sides[1] - 0.012, 0.01)) if role == "container" else (0.0, 0.0)
+    spec = ObjectSpec(name=name, geoms=(Geom("box", sides),), half_size=sides, role=role,
+                      interior=interior)
+    return Upright(spec, centre, np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)]))
+
+
+def _region(site: str, obs: Observation) -> Upright:
+    """A BDDL region site as a flat surface: its centre and MuJoCo size (half extents)."""
+    try:
+        pos = np.asarray(obs[f"{site}_pos"], dtype=float)
+        size = np.asarray(obs[f"{site}_size"], dtype=float)
+    except KeyError as exc:
+        raise PolicyError(f"scripted expert needs privileged key {exc} (LiberoConfig(privileged=True))") from None
+    half = (float(size[0]), float(size[1] if len(size) > 1 else size[0]), float(size[2] if len(size) > 2 else 0.001))
+    spec = ObjectSpec(name=site, geoms=(Geom("box", half),), half_size=half, role="surface")
+    return Upright(spec, pos, np.array([0.0, 0.0, 0.0, 1.0]))
+
+
+class LiberoExpert(ScriptedPolicy):
+    """The scripted expert for real LIBERO tasks (see the module docstring)."""
+
+    def __init__(self, config: ExpertConfig = ExpertConfig()) -> None:
+        self._plan: Plan | None = None
+        self._step = 0
+        self._view: dict[str, Upright] = {}
+        self._table: float | None = None
+        super().__init__(config)
+
+    def reset(self) -> None:
+        self._plan, self._step, self._table = None, 0, None
+        super().reset()
+
+    def _restart(self) -> None:
+        super()._restart()
+        self._rim: np.ndarray | None = None  # rim grasp: grip point minus object centre (xy)
+        self._held_dxy: np.ndarray | None = None  # grip site minus object centre once lifted
+        self._start_bottom: float | None = None  # held object's bottom when the step began
+        self._fixtures: list[Upright] = []
+
+    # -- the plan ------------------------------------------------------------------------
+    def _bind(self, instruction: str) -> _Bound:  # type: ignore[override]
+        assert self._plan is not None
+        return _Bound(self._plan.steps[self._step], self._plan)
+
+    def infer(self, obs: Observation, instruction: str) -> np.ndarray:
+        if self._plan is None or self._instruction != instruction:
+            if self._plan is not None:
+                self._restart()
+            self._plan, self._step = find_plan(obs, instruction), 0
+            self._instruction = instruction
+        step = self._plan.steps[self._step]
+        self._view = self._scene(obs, step)
+        if self._table is None:  # the surface everything stands on at the start
+            self._table = min(u.bottom for u in self._view.values())
+        if self.phase == "done" and self._step + 1 < len(self._plan.steps):
+            self._step += 1
+            self._restart()
+            return self.infer(obs, instruction)
+        if self.phase == "done":
+            return NOOP_ACTION[None].copy()
+        if self.phase == "approach" and self._phase_steps > 2 * self.config.phase_budget:
+            self._retry()  # cannot get there (a joint limit, an obstacle): another grasp
+        held = self._view.get(step.object)
+        if held is not None:
+            if self._start_bottom is None:
+                self._start_bottom = held.bottom
+            if self.phase in ("approach", "reopen"):
+                self._held_dxy = None
+            elif self.phase == "lift" and self._held_dxy is None:
+                self._held_dxy = np.asarray(obs["robot0_eef_pos"], dtype=float)[:2] - held.centre[:2]
+        return super().infer(obs, instruction)
+
+    def _scene(self, obs: Observation, step: Step) -> dict[str, Upright]:
+        """Every object LIBERO reports (``<name>_to_robot0_eef_pos``) as an upright box; the
+        fixtures and their parts (pose and box, no ``_to_robot0_eef_pos``) in ``_fixtures``."""
+        names = [k[: -len("_to_robot0_eef_pos")] for k in obs if k.endswith("_to_robot0_eef_pos")]
+        self._fixtures = [upright(k[:-5], obs) for k in obs if k.endswith("_bbox")
+                          and k[:-5] not in names and f"{k[:-5]}_quat" in obs]
+        view = {n: upright(n, obs, "container" if (n == step.target and step.kind == "in") else
+                           "surface" if n == step.target else "graspable") for n in names}
+        if step.target is not None and step.target not in view:  # a region site
+            view[step.target] = _region(step.target, obs)
+        return view
+
+    # -- geometry hooks of the controller ------------------------------------------------
+    @property
+    def table_z(self) -> float:  # type: ignore[override]
+        return 0.0 if self._table is None else self._table
+
+    def _spec(self, name: str) -> ObjectSpec:  # type: ignore[override]
+        return self._view[name].spec
+
+    def _pose(self, obs: Observation, name: str) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[override]
+        u = self._view.get(name)
+        if u is None:
+            raise PolicyError(f"scripted expert: no object {name!r} in the observation")
+        return u.centre, u.quat
+
+    def _neighbours(self, obs: Observation, held: str) -> list[tuple[ObjectSpec, np.ndarray]]:
+        return [(u.spec, u.centre) for n, u in self._view.items()
+                if n != held and not n.endswith(("_region", "_side"))]
+
+    def _grasp_xy(self, opos: np.ndarray) -> np.ndarray:
+        xy = np.asarray(opos[:2], dtype=float)
+        return xy if self._rim is None else xy + self._rim
+
+    def _grasp_yaw(self, spec: ObjectSpec, quat: np.ndarray, obs: Observation | None = None,
+                   task: Any = None, opos: np.ndarray | None = None) -> float:
+        """Objects too wide to span (bowls): a rim grasp, the fingers across the wall on the
+        side with the most room for the hand (ties: the side facing the robot)."""
+        c = self.config
+        self._rim = None
+        if 2 * min(spec.half_size[:2]) <= c.max_grasp_width or obs is None or opos is None:
+            return super()._grasp_yaw(spec, quat, obs, task, opos)
+        radius = min(spec.half_size[:2]) - RIM_INSET
+        close = np.arctan2(-1.0, 0.0)  # R_DOWN's closing axis (world -y) at yaw 0
+        scored = []
+        for theta in np.linspace(-np.pi, np.pi, 12, endpoint=False):
+            off = radius * np.array([np.cos(theta), np.sin(theta)])
+            yaw = float((theta - close + np.pi / 2) % np.pi - np.pi / 2)
+            point = np.array([opos[0] + off[0], opos[1] + off[1], opos[2]])
+            room = min(self._hand_clearance(yaw, obs, task, spec, point), 0.03)
+            # the least wrist turn (the Panda's last joint runs out near +-90 degrees when
+            # reaching far to a side), then the side nearer the robot's centre line
+            scored.append(((-round(room, 3), round(abs(yaw), 1), round(abs(point[1]), 3),
+                            float(np.cos(theta))), yaw, off))
+        scored.sort(key=lambda t: t[0])
+        _, yaw, off = scored[self.retries % len(scored)]
+        self._rim = off
+        return yaw
+
+    def _grasp_z(self, spec: ObjectSpec, pos: np.ndarray) -> float:
+        if self._rim is not None:  # the wall, a little below the rim
+            return max(pos[2] + spec.half_size[2] - RIM_DEPTH, self.table_z + self.config.min_grasp_height)
+        return super()._grasp_z(spec, pos)
+
+    def _carry_z(self, obs: Observation, task: Any, held: ObjectSpec) -> float:
+        """Above every object, the held one's own start (it may stand on a cabinet), and the
+        fixtures under the straight way to the target."""
+        z = super()._carry_z(obs, task, held)
+        base = self.config.clearance + held.half_size[2] + self._grasp_offset
+        if self._start_bottom is not None:
+            z = max(z, self._start_bottom + base)
+        start = self._view[task.goal.object].centre[:2]
+        xy, _ = self._place_target(obs, task, held)
+        for f in self._fixtures:
+            if _segment_distance(f.centre[:2], start, xy) < np.hypot(*f.spec.half_size[:2]) + 0.05:
+                z = max(z, f.top + base)
+        return float(z)
+
+    def _place_target(self, obs: Observation, task: Any, held: ObjectSpec) -> tuple[np.ndarray, float]:
+        """The tabletop controller's target for the object's centre, shifted by where the
+        fingers hold it (a rim grasp holds a bowl 5 cm off its centre)."""
+        xy, z = super()._place_target(obs, task, held)
+        if self._held_dxy is not None:
+            xy = xy + self._held_dxy
+        return xy, z
+
+    def debug_state(self) -> dict[str, Any]:
+        out = super().debug_state()
+        out["step"] = self._step
+        return out

@@ -1,0 +1,197 @@
+"""One rule for every user mistake, kept by one table: the mistake is caught before work
+starts, the user reads one line that names the bad value (and the choices), the exit code is
+not zero, and with ``--json`` stdout holds one JSON object with ``"ok": false``; never a
+traceback. Plus docs/cli.md, generated from the parsers, is current.
+
+Most rows run the real CLI in-process (``signvla.cli.main``: fast); the rows whose exit path
+matters (a server that cannot bind, a policy server that is not there) run it as a subprocess.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from signvla.cli import flag_table, main
+
+ROOT = Path(__file__).resolve().parents[1]
+POLICIES = "scripted, echo"
+
+# (id, argv, words the one line must contain)
+MISTAKES = [
+    ("unknown-command", ["demoo"], ["'demoo'", "demo", "serve"]),
+    ("argparse-choice", ["serve-policy", "--protocol", "bogus", "--policy", "scripted"],
+     ["'bogus'", "gr00t", "openpi"]),
+    ("argparse-missing", ["train"], ["--data", "required"]),
+    ("demo-policy", ["demo", "--policy", "nonsense"], ["'nonsense'", POLICIES]),
+    ("demo-suite", ["demo", "--suite", "nonsense"], ["suite 'nonsense'", "object, goal"]),
+    ("demo-checkpoint", ["demo", "--checkpoint", "nonsense"], ["nonsense", "signs"]),
+    ("demo-task", ["demo", "--task", "99"], ["task 99", "0..9"]),
+    ("demo-command", ["demo", "--command", "PICK KETCHUP"], ["KETCHUP", "K E T C H U P"]),
+    ("demo-source", ["demo", "--source", "/nonexistent.mp4"], ["/nonexistent.mp4", "synthetic"]),
+    ("demo-out-file", ["demo", "--out", "/tmp/signvla-demo.mp4"], ["--out is a folder", "demo.mp4"]),
+    ("run-policy", ["run", "--policy", "nonsense", "--source", "/nonexistent.mp4"],
+     ["'nonsense'", POLICIES]),
+    ("run-task", ["run", "--task", "99"], ["task 99", "0..9"]),
+    ("run-out-folder", ["run", "--out", "/tmp"], ["--out is a file", ".mp4"]),
+    ("run-source", ["run", "--source", "/nonexistent.mp4"], ["/nonexistent.mp4", "webcam:N"]),
+    ("stream-checkpoint", ["stream", "--checkpoint", "nonsense"], ["nonsense", "signs"]),
+    ("stream-scene", ["stream", "--scene", "nonsense"], ["scene 'nonsense'", "object"]),
+    ("stream-preset", ["stream", "--preset", "nonsense"], ["'nonsense'", "live", "paper"]),
+    ("stream-source", ["stream", "--source", "/nonexistent.mp4"], ["/nonexistent.mp4"]),
+    ("recognize-checkpoint", ["recognize", "/nonexistent.mp4", "--checkpoint", "nonsense"],
+     ["nonsense", "signs"]),
+    ("recognize-clip", ["recognize", "/nonexistent.mp4"], ["/nonexistent.mp4"]),
+    ("evaluate-checkpoint", ["evaluate", "--data", "/nonexistent", "--checkpoint", "nonsense"],
+     ["nonsense", "signs"]),
+    ("train-data", ["train", "--data", "/nonexistent", "--out", "/tmp/signvla-x.pt"],
+     ["no such folder", "/nonexistent"]),
+    ("extract-input", ["extract", "/nonexistent.mp4", "--out", "/tmp/signvla-extract"],
+     ["input not found", "/nonexistent.mp4"]),
+    ("translate-word", ["translate", "PICK", "KETCHUP", "PUT", "IN", "BASKET"],
+     ["KETCHUP", "fingerspell", "K E T C H U P"]),
+    ("translate-scene", ["translate", "PICK", "--scene", "nonsense"], ["'nonsense'", "object"]),
+    ("sim-eval-tasks", ["sim", "eval", "--tasks", "99"], ["task 99", "0..9"]),
+    ("sim-eval-tasks-syntax", ["sim", "eval", "--tasks", "one"], ["'one'", "0,2,5-7"]),
+    ("sim-eval-suite", ["sim", "eval", "--suite", "nonsense"], ["'nonsense'", "libero_object"]),
+    ("sim-eval-policy", ["sim", "eval", "--policy", "nonsense"], ["'nonsense'", POLICIES]),
+    ("sim-collect-tasks", ["sim", "collect", "--tasks", "99", "--out", "/tmp/signvla-c"],
+     ["task 99", "0..9"]),
+    ("sim-render-task", ["sim", "render", "--task", "99"], ["task 99", "0..9"]),
+    ("sim-render-suite", ["sim", "render", "--suite", "nonsense"], ["'nonsense'", "object"]),
+    ("sim-render-out", ["sim", "render", "--out", "/tmp/x.jpg"], ["--out is a file", ".png"]),
+    ("sim-list-suite", ["sim", "list", "--suite", "nonsense"], ["'nonsense'", "libero_10"]),
+    ("sim-init-states-where", ["sim", "init-states"], ["--dir", "--in-package"]),
+    ("sim-subcommand", ["sim", "evaluate"], ["'evaluate'", "eval"]),
+    ("serve-policy-name", ["serve", "--policy", "nonsense"], ["'nonsense'", POLICIES]),
+    ("serve-task", ["serve", "--task", "99"], ["task 99", "0..9"]),
+    ("serve-suite", ["serve", "--suite", "nonsense"], ["'nonsense'", "object"]),
+    ("serve-checkpoint", ["serve", "--checkpoint", "nonsense"], ["nonsense", "signs"]),
+    ("serve-preset", ["serve", "--preset", "nonsense"], ["'nonsense'", "live"]),
+    ("serve-policy-policy", ["serve-policy", "--protocol", "openpi", "--policy", "nonsense"],
+     ["'nonsense'", POLICIES]),
+    ("e2e-suite", ["evaluate-e2e", "--suite", "nonsense"], ["'nonsense'", "object"]),
+    ("e2e-tasks", ["evaluate-e2e", "--tasks", "99"], ["task 99", "0..9"]),
+    ("e2e-policy", ["evaluate-e2e", "--policy", "nonsense"], ["'nonsense'", POLICIES]),
+]
+
+
+def _check(code: int, out: str, err: str, words: list[str], json_mode: bool) -> None:
+    assert code != 0, (out, err)
+    assert "Traceback" not in err and "Traceback" not in out, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, lines  # one line, nothing before it (no bar, no "loading ...")
+    assert "error" in lines[0] or "rejected" in lines[0], lines[0]
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    if json_mode:
+        objs = [json.loads(ln) for ln in out.splitlines() if ln.strip()]
+        assert len(objs) == 1 and objs[0]["ok"] is False, out
+    else:
+        assert not out.strip(), out
+
+
+@pytest.mark.parametrize("json_mode", [True, False], ids=["json", "text"])
+@pytest.mark.parametrize("argv,words", [m[1:] for m in MISTAKES], ids=[m[0] for m in MISTAKES])
+def test_a_mistake_is_one_line_and_a_nonzero_exit(argv, words, json_mode, capsys, monkeypatch):
+    monkeypatch.setenv("SIGNVLA_NO_PROGRESS", "1")
+    monkeypatch.delenv("SIGNVLA_WEB_TOKEN", raising=False)
+    code = main([*argv, *(["--json"] if json_mode else [])])
+    cap = capsys.readouterr()
+    _check(code, cap.out, cap.err, words, json_mode)
+
+
+def _run(*argv: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    env = {**os.environ, "SIGNVLA_NO_PROGRESS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    return subprocess.run([sys.executable, "-m", "signvla.cli", *argv], capture_output=True,
+                          text=True, timeout=timeout, env=env, cwd=ROOT)
+
+
+@pytest.mark.network
+@pytest.mark.parametrize("protocol", ["gr00t", "openpi", "openvla"])
+def test_serve_policy_on_a_busy_port_says_so(protocol):
+    pytest.importorskip("zmq" if protocol == "gr00t" else "websockets")
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen(1)
+        port = busy.getsockname()[1]
+        r = _run("serve-policy", "--protocol", protocol, "--policy", "echo", "--port", str(port),
+                 "--json", timeout=120)
+    _check(r.returncode, r.stdout, r.stderr, [f"127.0.0.1:{port}", "cannot bind"], True)
+
+
+def _dead_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]  # closed again: nothing listens there
+
+
+@pytest.mark.slow
+@pytest.mark.sim
+@pytest.mark.network
+@pytest.mark.parametrize("scheme,why", [("openpi", "Connection refused"),
+                                        ("openvla", "Connection refused"),
+                                        ("gr00t", "no reply")])
+def test_an_evaluation_that_never_reached_its_policy_fails(scheme, why, tmp_path):
+    """Every episode failed at the policy: exit 1 and the reason, not "0/3, 0.0%" and exit 0;
+    and only the first episode runs (the rest would fail the same way)."""
+    pytest.importorskip("robosuite", reason="the tabletop suites need robosuite (extra 'sim')")
+    url = f"{scheme}://127.0.0.1:{_dead_port()}"
+    r = _run("sim", "eval", "--policy", url, "--tasks", "0", "--episodes", "3", "--out",
+             str(tmp_path), "--json")
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+    last = [ln for ln in r.stderr.splitlines() if ln.strip()][-1]
+    assert "error" in last and url in last and why in last, last
+    obj = json.loads(r.stdout)
+    assert obj["ok"] is False and why in obj["error"]
+    rows = (tmp_path / "episodes.jsonl").read_text().splitlines() if scheme != "gr00t" else []
+    assert len(rows) <= 1
+
+
+def test_docs_cli_md_is_generated_from_the_parsers():
+    """docs/cli.md is the parsers' own table; regenerate with
+    ``python -m signvla.cli --flag-table > docs/cli.md``."""
+    doc = (ROOT / "docs" / "cli.md").read_text()
+    assert doc == flag_table(), "docs/cli.md is stale: python -m signvla.cli --flag-table > docs/cli.md"
+
+
+def test_flags_agree_across_commands():
+    """One default recognizer, one token flag (the old name kept), the shared --tasks parser,
+    and help that lists the names instead of pointing at code."""
+    table = flag_table()
+    rows = [ln.split(" | ") for ln in table.splitlines() if ln.startswith("| ") and "`" in ln]
+    ckpt = {r[0].strip("| "): r[2] for r in rows if "`--checkpoint`" in r[1]}
+    assert {c for c, d in ckpt.items() if d != "`signs`"} == {"evaluate"}  # evaluate: required
+    assert "alphabet" in next(r[3] for r in rows if r[0] == "| evaluate" and "--checkpoint" in r[1])
+    assert "signs" in next(r[3] for r in rows if r[0] == "| evaluate" and "--checkpoint" in r[1])
+    assert any("`--token`, `--api-token`" in r[1] for r in rows if r[0] == "| serve-policy")
+    assert any("`--token`" in r[1] for r in rows if r[0] == "| serve")
+    tasks_help = {r[0]: r[3] for r in rows if "`--tasks`" in r[1]}
+    assert len(tasks_help) == 3 and all("0,2,5-7" in h for h in tasks_help.values()), tasks_help
+    policy_help = [r[3] for r in rows if "`--policy`" in r[1] and r[0] != "| serve-policy"]
+    assert policy_help and all("scripted, echo" in h and "signvla." not in h for h in policy_help)
+    from signvla.sim.cli import csv_ints
+
+    assert csv_ints("0,2,5-7") == (0, 2, 5, 6, 7)
+
+
+def test_sim_subcommands_describe_themselves_and_list_carries_ok(capsys):
+    for sub in ("list", "eval", "collect", "render", "init-states"):
+        with pytest.raises(SystemExit):
+            main(["sim", sub, "--help"])
+        out = capsys.readouterr().out
+        assert out.split("\n\n")[1].strip(), f"sim {sub} has no description"
+    assert main(["sim", "list", "--suite", "object", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["ok"] is True
+
+
+def test_list_scenes_prints_the_signs_of_each_task(capsys):
+    assert main(["translate", "--list-scenes"]) == 0
+    err = capsys.readouterr().err
+    assert "signs: PICK BUTTER PUT IN BASKET" in err and "signs: PICK K E T C H U P" in err

@@ -1,0 +1,151 @@
+"""``signvla recipe``: the recipes that rebuild the shipped recognizer checkpoints still run
+end to end (``--smoke``: every step at tiny sizes) and write a loadable checkpoint, and the
+full-size recipes are the ones the shipped checkpoints record in their headers."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from signvla.recognition.recipes import EmbeddedRecipe, LiveRecipe, RenderJob
+
+
+def _signvla(*args: str, timeout: int = 600):
+    return subprocess.run([sys.executable, "-m", "signvla.cli", *args], capture_output=True,
+                          text=True, timeout=timeout, env={**os.environ, "SIGNVLA_NO_PROGRESS": "1"})
+
+
+def _header(name: str) -> dict:
+    pytest.importorskip("torch", reason="reading a checkpoint needs torch (extra 'torch')")
+    from signvla.recognition.checkpoint import read_header
+    from signvla.recognition.predict import EMBEDDED, embedded_dir
+
+    path = embedded_dir() / EMBEDDED[name]
+    if not path.is_file():
+        pytest.skip(f"the shipped {path.name} is not in this checkout")
+    return read_header(path)
+
+
+def _digests() -> dict[str, str]:
+    from signvla.recognition.predict import embedded_dir
+
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(embedded_dir().glob("*.pt"))}
+
+
+def test_recipe_help_lists_the_recipes_without_heavy_imports():
+    code = ("import sys; from signvla.cli import main\n"
+            "try:\n    main(['recipe', '--help'])\nexcept SystemExit:\n    pass\n"
+            "print('HEAVY', [m for m in ('mediapipe', 'cv2', 'torch', 'mujoco') if m in sys.modules])")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert "HEAVY []" in r.stdout, r.stdout + r.stderr
+    for name in ("commands+idle.pt", "alphabet+idle.pt", "signs+idle.pt", "--smoke"):
+        assert name in r.stdout
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["signs", "--mix-signers", "3"], "--mix-signers applies to the commands and alphabet"),
+    (["commands", "--init", "x.pt"], "--init applies to the signs recipe, not 'commands'"),
+    (["alphabet", "--check-signers", "2"], "must be 0 or >= 3"),
+    (["signs", "--epochs", "0"], "epochs must be a positive int, got 0"),
+])
+def test_bad_recipe_options_are_one_line_errors(argv, needle):
+    r = _signvla("recipe", *argv, "--json", "--smoke", "--work", "unused")
+    assert r.returncode == 1 and needle in r.stderr and "Traceback" not in r.stderr
+    assert json.loads(r.stdout)["ok"] is False
+    r = _signvla("recipe", "letters")
+    assert r.returncode == 2 and "invalid choice: 'letters'" in r.stderr
+
+
+def test_the_live_recipe_is_the_one_the_shipped_signs_checkpoint_records():
+    h = _header("signs")
+    r = LiveRecipe()
+    assert r.data_id(len(r.mp_dirs("w"))) == h["data_id"]  # 300/40 streams, seed 0, 6 folders x2
+    assert r.train_config().to_dict() == h["train_config"]  # epochs, lr, augmentation, patience
+    assert json.loads(json.dumps(r.window_config().__dict__)) == h["window_labels"]
+    assert r.streams == h["streams"] and r.noise == h["noise"]
+    assert [d.name for d in r.mp_dirs("w")] == ["lensA", "lensB", "lensL",
+                                               "sharpA", "sharpB", "sharpL"]
+    # 64 command-sign scripts (signers 0..39) and 14 letter scripts, per look
+    assert r.render == (RenderJob("A", "commands+idle", 32, 0, 20, 11),
+                        RenderJob("B", "commands+idle", 32, 20, 20, 12),
+                        RenderJob("L", "alphabet+idle", 14, 0, 40, 14))
+
+
+@pytest.mark.parametrize("name,mix", [("commands", 3), ("alphabet", 0)])
+def test_the_isolated_recipes_are_the_ones_the_shipped_checkpoints_record(name, mix):
+    from signvla.data.dataset import assign_signer_splits
+    from signvla.recognition.train import get_preset
+
+    h = _header(name)
+    r = EmbeddedRecipe(name, mix_signers=mix)
+    assert get_preset(f"embedded-{name}").with_overrides(threads=r.threads).to_dict() == \
+        h["train_config"]
+    split = list(assign_signer_splits([f"s{i:03d}" for i in range(r.signers)]).values())
+    glosses = h["model"]["num_classes"]
+    mixed = 1 if mix else 0  # the 3 rendered signers split 1/1/1
+    assert h["data"]["counts"] == {sp: glosses * (split.count(sp) + mixed)
+                                   for sp in ("train", "val", "test")}
+
+
+@pytest.mark.slow
+def test_commands_recipe_smoke_writes_a_loadable_checkpoint_and_resumes(tmp_path):
+    pytest.importorskip("torch", reason="training needs torch (extra 'torch')")
+    from signvla.recognition.checkpoint import read_header
+    from signvla.recognition.predict import load_recognizer
+
+    shipped = _digests()
+    work = tmp_path / "work"
+    r = _signvla("recipe", "commands", "--smoke", "--work", str(work), "--json")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    ckpt = Path(res["checkpoint"])
+    assert ckpt == work / "commands+idle.pt" and res["smoke"]
+    assert [s["command"].split()[1] for s in res["steps"]] == ["synth", "train"]
+    assert "--preset embedded-commands --threads 1" in res["steps"][1]["command"]
+    assert "$ signvla synth --out" in r.stderr  # each step is printed as the command it runs
+    rec = load_recognizer(str(ckpt))
+    assert rec.vocab.name == "commands+idle" and read_header(ckpt)["metrics"]["epochs_run"] == 1
+    assert (work / "report-commands+idle" / "report.json").is_file()
+    assert _digests() == shipped  # a smoke run leaves the shipped checkpoints alone
+    # run again: every step resumes; the finished training is not redone
+    stamp = ckpt.stat().st_mtime_ns
+    r = _signvla("recipe", "commands", "--smoke", "--work", str(work), "--json",
+                 "--out", str(tmp_path / "copy.pt"))
+    assert r.returncode == 0, r.stderr
+    assert "102 kept" in r.stderr and ckpt.stat().st_mtime_ns == stamp
+    assert (tmp_path / "copy.pt").read_bytes() == ckpt.read_bytes()
+
+
+@pytest.mark.slow
+@pytest.mark.mediapipe
+@pytest.mark.sim
+def test_signs_recipe_smoke_renders_reads_and_trains(tmp_path):
+    """The live recipe at tiny size: one stream rendered and read by the real MediaPipe, four
+    landmark-only streams, one epoch; the checkpoint loads and names what it trained on."""
+    pytest.importorskip("torch", reason="training needs torch (extra 'torch')")
+    pytest.importorskip("mediapipe", reason="needs the real MediaPipe (extra 'vision')")
+    pytest.importorskip("mujoco", reason="rendering the synthetic signer needs mujoco")
+    from signvla.landmarks.sequence import LandmarkSequence
+    from signvla.recognition.checkpoint import read_header
+    from signvla.recognition.predict import load_recognizer
+
+    work = tmp_path / "work"
+    r = _signvla("recipe", "signs", "--smoke", "--work", str(work), "--json")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["checkpoint"] == str(work / "signs+idle.pt")
+    seq = LandmarkSequence.load(work / "lensA" / "stream_000.npz")
+    assert seq.meta["synthetic"] and seq.meta["optics"] is True and seq.meta["signer"] == 0
+    assert any(s["gloss"] != "IDLE" for s in seq.meta["segments"])
+    assert load_recognizer(res["checkpoint"]).vocab.name == "signs+idle"
+    h = read_header(res["checkpoint"])
+    assert h["mediapipe_streams"] == [str(work / "lensA")]
+    assert h["data_id"] == "live-signs+idle-4-2-0-mediapipe-mp1x2-mpval0"
+    assert h["metrics"]["epochs_run"] == 1 and h["live"]

@@ -1,0 +1,74 @@
+"""tools/: measurement probes that are not ``signvla`` commands still run as scripts, on
+signvla's public names only (no sys.path patches, no private imports)."""
+
+from __future__ import annotations
+
+import ast
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+TOOLS = sorted((REPO / "tools").glob("*.py"))
+
+
+@pytest.mark.parametrize("path", TOOLS, ids=lambda p: p.name)
+def test_tools_import_only_public_signvla_names(path):
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    bad = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("signvla"):
+            bad += [f"{node.module}.{a.name}" for a in node.names if a.name.startswith("_")]
+            bad += [node.module for part in node.module.split(".") if part.startswith("_")]
+        elif isinstance(node, ast.Import):
+            bad += [a.name for a in node.names
+                    if a.name.startswith("signvla") and any(p.startswith("_")
+                                                             for p in a.name.split("."))]
+        elif isinstance(node, ast.Attribute) and node.attr == "path" and \
+                isinstance(node.value, ast.Name) and node.value.id == "sys":
+            bad.append("sys.path")
+    assert not bad, f"{path.name} uses private names or patches sys.path: {bad}"
+
+
+def _tool(name: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, REPO / "tools" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.slow
+def test_eval_rendered_streams_scores_a_cache_of_streams(tmp_path):
+    """The probe end to end on a cache of ground-truth SYNTHETIC landmarks (what the cache
+    would hold after rendering + MediaPipe; MediaPipe itself is tested elsewhere): one row per
+    stream in the table and in --json, scores consistent with the rows."""
+    pytest.importorskip("torch", reason="the recognizer needs torch (extra 'torch')")
+    from signvla.data.synth import generate_stream
+
+    items = _tool("eval_rendered_streams").streams("object", 1)
+    assert items[0]["name"] == "demo" and len(items) == 11  # the demo + 10 object-suite tasks
+    cache = tmp_path / "cache"
+    for it in items:
+        seq = generate_stream(it["glosses"], signer=it["signer"], seed=it["seed"],
+                              noise="mediapipe").truth
+        seq.save(cache / f"{it['name']}.npz")
+    out = tmp_path / "scores.json"
+    r = subprocess.run([sys.executable, str(REPO / "tools" / "eval_rendered_streams.py"),
+                        "--cache", str(cache), "--checkpoint", "signs", "--json", str(out)],
+                       capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "hands in" not in r.stderr  # the cache was used: nothing rendered
+    [res] = json.loads(out.read_text())
+    assert res["checkpoint"] == "signs" and res["total"] == len(items) == len(res["rows"])
+    assert res["right"] == sum(row["right"] for row in res["rows"])
+    assert res["wrong"] == sum(row["wrong"] for row in res["rows"])
+    assert f"signs: right instruction {res['right']}/{res['total']}" in r.stdout
+    assert sum(line.startswith(("  ok ", "  BAD", "   - ")) for line in r.stdout.splitlines()) \
+        == len(items)
+    # the shipped live model on ground-truth landmarks of held-out signers: mostly right
+    assert res["right"] >= len(items) // 2 and res["wrong"] <= 1, r.stdout
