@@ -33,6 +33,64 @@ def test_pool_spec_validation_and_serial_order():
     assert list(run_jobs(_square, [], PoolSpec(workers=2))) == []
 
 
+_DRIVER = """
+import os, sys, time
+from signvla.rollout.workers import PoolSpec, run_jobs
+from tests.test_rollout_workers import _write_pid_and_sleep
+list(run_jobs(_write_pid_and_sleep, [(sys.argv[1],), (sys.argv[1],)], PoolSpec(workers=2)))
+"""
+
+
+def _write_pid_and_sleep(folder: str) -> None:
+    import time
+
+    Path(folder, f"{os.getpid()}.pid").write_text("")
+    time.sleep(120)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie (exited, not yet reaped by init) counts as gone
+    stat = Path(f"/proc/{pid}/stat")
+    return not (stat.exists() and stat.read_text().split(")")[-1].split()[0] == "Z")
+
+
+def test_pool_workers_exit_when_their_driver_is_killed(tmp_path):
+    """kill -9 of a collection or evaluation must not leave its workers running for nobody
+    (they held both CPUs of the resumed run before this was fixed)."""
+    import signal
+    import time
+
+    root = Path(__file__).resolve().parent.parent
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), str(root / "src"),
+                                                       os.environ.get("PYTHONPATH", "")]))
+    drv = subprocess.Popen([sys.executable, "-c", _DRIVER, str(tmp_path)], env=env)
+    try:
+        deadline = time.monotonic() + 120
+        while len(list(tmp_path.glob("*.pid"))) < 2 and time.monotonic() < deadline:
+            assert drv.poll() is None, "the driver died before its workers started"
+            time.sleep(0.2)
+        pids = [int(p.stem) for p in tmp_path.glob("*.pid")]
+        assert len(pids) == 2
+        drv.send_signal(signal.SIGKILL)
+        drv.wait(timeout=10)
+        deadline = time.monotonic() + 15
+        while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not any(_alive(p) for p in pids), "pool workers outlived their killed driver"
+    finally:
+        if drv.poll() is None:
+            drv.kill()
+        for p in tmp_path.glob("*.pid"):
+            try:
+                os.kill(int(p.stem), signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
