@@ -163,6 +163,14 @@ def _libero_rows(rows: list[dict], suite: str, task: int, steps: int, action) ->
         rows.append({"row": f"libero OffScreenRenderEnv.step, 2 cams {size} px",
                      "steps_per_s": _rate(lambda e=e: e.raw.step(action), cam_steps)})
         e.close()
+    # render_quality "fast" (mujoco.Renderer: no multisampling, reflections, shadows), the
+    # setting for recording the local VLA's demos: two cameras, and the agent view alone at 64 px
+    for size, cams in ((128, ("agentview", "robot0_eye_in_hand")), (64, ("agentview",))):
+        e = LiberoEnv(suite, task, LiberoConfig(image_size=size, cameras=cams, render_quality="fast"))
+        e.reset(0)
+        rows.append({"row": f"libero env fast render, {len(cams)} cam{'s' if len(cams) > 1 else ''} {size} px",
+                     "steps_per_s": _rate(lambda e=e: e.step(action), cam_steps)})
+        e.close()
     return None
 
 

@@ -336,6 +336,56 @@ def test_camera_size_is_configurable():
 
 @needs_libero
 @pytest.mark.sim
+def test_observation_images_survive_other_renderers(goal_env):
+    """robosuite makes LIBERO's GL context current only once; any other renderer in the process
+    (our render(), the demo's video view, a second environment) used to leave LIBERO drawing
+    the policy's images into the wrong context (a mean pixel error of ~76 of 255)."""
+    import mujoco
+
+    from signvla.sim.libero import LiberoConfig, LiberoEnv
+
+    ref = goal_env.reset(0)["agentview_image"].astype(float)
+    model, data = goal_env.sim.model._model, goal_env.sim.data._data
+    with mujoco.Renderer(model, 64, 64) as r:
+        r.update_scene(data, camera="agentview")
+        r.render()
+    after_foreign = goal_env.reset(0)["agentview_image"].astype(float)
+    with LiberoEnv("libero_goal", 1, LiberoConfig(image_size=64, render_quality="fast")) as other:
+        other.reset(0)
+        after_other = goal_env.reset(0)["agentview_image"].astype(float)
+    flipped = np.abs(ref - ref[::-1]).mean()
+    for img in (after_foreign, after_other):
+        assert np.abs(img - ref).mean() < 0.2 * flipped
+
+
+@needs_libero
+@pytest.mark.sim
+def test_fast_render_quality_same_orientation_cameras_and_state(goal_env):
+    """``render_quality="fast"`` (our renderer, no LIBERO off-screen context) gives the same
+    keys, sizes, orientation and simulator state as LIBERO's own renderer; only shading differs
+    (no shadows, reflections, multisampling). A bad value is refused by name."""
+    from signvla.sim.libero import LiberoConfig, LiberoEnv
+
+    with pytest.raises(ValueError, match="'pretty'.*fast, full"):
+        LiberoConfig(render_quality="pretty")
+    full = goal_env.reset(0)
+    with LiberoEnv("libero_goal", 1, LiberoConfig(image_size=128, render_quality="fast")) as env:
+        fast = env.reset(0)
+        assert env.raw.env.has_offscreen_renderer is False  # LIBERO built no renderer
+        assert set(fast) == set(full)
+        np.testing.assert_allclose(fast["robot0_eef_pos"], full["robot0_eef_pos"])
+        for key in ("agentview_image", "robot0_eye_in_hand_image"):
+            a, b = full[key].astype(float), fast[key].astype(float)
+            assert fast[key].shape == (128, 128, 3) and fast[key].dtype == np.uint8
+            same = np.abs(a - b).mean()
+            assert same < 0.5 * min(np.abs(a - b[::-1]).mean(), np.abs(a - b[:, ::-1]).mean()), key
+        moved, *_ = env.step(np.array([0.0, 0.0, 1.0, 0, 0, 0, -1.0]))
+        # rendered anew each step: the wrist camera moved with the hand
+        assert not np.array_equal(moved["robot0_eye_in_hand_image"], fast["robot0_eye_in_hand_image"])
+
+
+@needs_libero
+@pytest.mark.sim
 def test_init_state_round_trip(object_env):
     states = object_env.init_states
     assert states.shape == (50, 110)

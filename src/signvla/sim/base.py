@@ -12,6 +12,8 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 CONTROL_HZ = 20
+CAMERAS = ("agentview", "robot0_eye_in_hand")  # LIBERO's two cameras (robosuite names)
+RENDER_QUALITIES = ("fast", "full")  # camera render settings (SimConfig / LiberoConfig)
 NUM_WAIT_STEPS = 10  # LIBERO's evaluation starts with 10 no-op steps while objects settle
 # Max steps per suite as LIBERO's and openpi's evaluation scripts use them (GR00T's own scripts
 # use goal 600, long 1000). The project's tabletop suites take their LIBERO namesake's budget.

@@ -29,13 +29,12 @@ import numpy as np
 from signvla._optional import require
 from signvla.errors import InputError, SignVLAError
 from signvla.policy.orientation import from_upright, to_policy, to_upright
-from signvla.sim.base import CONTROL_HZ, TaskSpec
+from signvla.sim.base import CAMERAS, CONTROL_HZ, RENDER_QUALITIES, TaskSpec
 from signvla.sim.init_states import load_init_states
 from signvla.sim.objects import ObjectSpec, get_object, object_key
 from signvla.sim.predicates import goal_met
 from signvla.sim.suites import SimTask, get_sim_task
 
-CAMERAS = ("agentview", "robot0_eye_in_hand")  # LIBERO's two cameras (robosuite names)
 IMAGE_KEYS = {c: f"{c}_image" for c in CAMERAS}  # camera -> observation key
 TABLE_TOP_Z = 0.8  # world height of the table top (robosuite's Lift table)
 TABLE_SIZE = (0.8, 1.0, 0.05)  # full table size (x, y, thickness)
@@ -44,7 +43,6 @@ TABLE_SIZE = (0.8, 1.0, 0.05)  # full table size (x, y, thickness)
 AGENTVIEW_POS = (0.55, 0.0, 1.45)
 AGENTVIEW_PITCH_DEG = 46.0
 TABLE_RGBA = (0.62, 0.50, 0.38, 1.0)  # light wood: white cartons and plates stand out
-RENDER_QUALITIES = ("fast", "full")
 ROBOT_KEYS = ("robot0_joint_pos", "robot0_joint_pos_cos", "robot0_joint_pos_sin",
               "robot0_joint_vel", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos",
               "robot0_gripper_qvel")
@@ -59,10 +57,12 @@ class SimConfig:
     render: bool = True  # False: no images (policies with needs_images=False run ~20x faster)
     control_freq: int = CONTROL_HZ  # policy steps per second (LIBERO: 20)
     privileged: bool = True  # add <object>_pos/_quat keys (scripted expert, recording)
-    render_quality: str = "fast"  # "fast": no reflections, no multisampling (~4x faster on CPU)
+    # "fast": no reflections, shadows or multisampling (~4x faster on CPU); "full": all of them.
+    # None: each simulator's default (tabletop "fast"; real LIBERO "full", LIBERO's own renderer)
+    render_quality: str | None = None
 
     def __post_init__(self) -> None:
-        if self.render_quality not in RENDER_QUALITIES:
+        if self.render_quality is not None and self.render_quality not in RENDER_QUALITIES:
             raise ValueError(f"unknown render_quality {self.render_quality!r}; choose one of: "
                              f"{', '.join(RENDER_QUALITIES)}")
         if not 16 <= int(self.image_size) <= 1024:
@@ -327,7 +327,7 @@ class TabletopEnv:
                 self._renderer.close()
             self._model.vis.global_.offwidth = max(self._model.vis.global_.offwidth, size)
             self._model.vis.global_.offheight = max(self._model.vis.global_.offheight, size)
-            fast = self.config.render_quality == "fast"
+            fast = self.config.render_quality != "full"
             self._model.vis.quality.offsamples = 0 if fast else 4
             self._renderer = mujoco.Renderer(self._model, height=size, width=size)
             self._scene_opt = mujoco.MjvOption()

@@ -33,14 +33,13 @@ import numpy as np
 from signvla._optional import require
 from signvla.errors import InputError, SignVLAError
 from signvla.policy.orientation import from_upright
-from signvla.sim.base import CONTROL_HZ, MAX_STEPS, TaskSpec
+from signvla.sim.base import CAMERAS, CONTROL_HZ, MAX_STEPS, RENDER_QUALITIES, TaskSpec
 from signvla.sim.libero import compat
 from signvla.sim.libero.compat import FIX, import_libero, quiet
 
 LIBERO_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
 # LIBERO's / openpi's evaluation step budgets (PROTOCOLS.md section 4).
 LIBERO_MAX_STEPS = {s: MAX_STEPS[s] for s in LIBERO_SUITES}
-CAMERAS = ("agentview", "robot0_eye_in_hand")  # LIBERO's two cameras (robosuite names)
 ROBOT_PREFIX = "robot0_"  # proprioceptive keys; everything else but images is privileged
 
 
@@ -54,6 +53,10 @@ class LiberoConfig:
     control_freq: int = CONTROL_HZ  # policy steps per second (LIBERO: 20)
     privileged: bool = True  # keep <object>_1_pos/_quat and object-state (scripted experts)
     hard_reset: bool = False  # True: LIBERO's default, recompile the model on every reset
+    # "full": LIBERO's own off-screen renderer, the pictures LIBERO-trained policies saw;
+    # "fast": mujoco.Renderer without multisampling, reflections or shadows (2-3x faster on CPU;
+    # for recording training demos of the local VLA, whose evaluation then renders the same way)
+    render_quality: str = "full"
 
     def __post_init__(self) -> None:
         if not 16 <= int(self.image_size) <= 1024:
@@ -63,6 +66,9 @@ class LiberoConfig:
             raise ValueError(f"unknown camera(s) {bad}; choose from: {', '.join(CAMERAS)}")
         if self.control_freq <= 0:
             raise ValueError(f"LiberoConfig.control_freq must be positive, got {self.control_freq!r}")
+        if self.render_quality not in RENDER_QUALITIES:
+            raise ValueError(f"unknown render_quality {self.render_quality!r}; choose one of: "
+                             f"{', '.join(RENDER_QUALITIES)}")
 
     @property
     def active_cameras(self) -> tuple[str, ...]:
@@ -75,8 +81,10 @@ class LiberoConfig:
             return cls()
         if isinstance(config, cls):
             return config
-        names = ("image_size", "cameras", "render", "control_freq", "privileged", "hard_reset")
-        return cls(**{n: getattr(config, n) for n in names if hasattr(config, n)})
+        names = ("image_size", "cameras", "render", "control_freq", "privileged", "hard_reset",
+                 "render_quality")
+        # None (SimConfig's "each simulator's default") keeps LIBERO's own renderer
+        return cls(**{n: getattr(config, n) for n in names if getattr(config, n, None) is not None})
 
 
 # -- suites and tasks --------------------------------------------------------------------------
@@ -197,13 +205,14 @@ class LiberoEnv:
                 f"'signvla[libero]' && python -m signvla.sim.libero.install")
         cams = self.config.active_cameras
         size = int(self.config.image_size)
+        own = bool(cams) and self.config.render_quality == "full"  # LIBERO renders the cameras
         kw: dict[str, Any] = dict(
             bddl_file_name=str(bddl), camera_names=list(cams or CAMERAS), camera_heights=size,
-            camera_widths=size, use_camera_obs=bool(cams), control_freq=self.config.control_freq,
+            camera_widths=size, use_camera_obs=own, control_freq=self.config.control_freq,
             hard_reset=self.config.hard_reset, ignore_done=True, horizon=10**7)
-        if cams:
+        if own:
             cls = lib.offscreen_env
-        else:
+        else:  # no cameras, or "fast": no LIBERO renderer; _observation renders with ours
             cls = lib.control_env
             kw.update(has_renderer=False, has_offscreen_renderer=False)
         try:
@@ -253,6 +262,7 @@ class LiberoEnv:
             raise SignVLAError(f"init state {k} of {self._spec.name!r} has "
                                f"{self._init_states[k].shape} values, the model needs {want}: "
                                f"the init states do not belong to this LIBERO version")
+        self._libero_context()
         seed_of = getattr(self._init_states, "seed_of", None)  # sampled training layouts
         seed = seed_of(k) if callable(seed_of) else None
         state = self._init_states[k]  # (a sampled layout is drawn here, the first time)
@@ -284,6 +294,7 @@ class LiberoEnv:
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (7,) or not np.isfinite(a).all():
             raise InputError(f"action must be 7 finite floats, got shape {a.shape}: {a!r}")
+        self._libero_context()
         raw, reward, _, info = self._env.step(np.clip(a, -1.0, 1.0))
         ok = self.success()
         info = dict(info or {})
@@ -318,6 +329,8 @@ class LiberoEnv:
                 obs[k] = np.asarray(v, dtype=np.float64)
         if self._geometry:
             obs.update(self._geometry_now())
+        if self.config.render_quality == "fast" and self.config.active_cameras:
+            obs.update(self.render(self.config.active_cameras))
         self._last_obs = obs
         return obs
 
@@ -354,14 +367,33 @@ class LiberoEnv:
                 self._renderer.close()
             model.vis.global_.offwidth = max(model.vis.global_.offwidth, size)
             model.vis.global_.offheight = max(model.vis.global_.offheight, size)
+            fast = self.config.render_quality == "fast"
+            if fast:  # read when the context is made; LIBERO's own renderer is not built then
+                model.vis.quality.offsamples = 0
             self._renderer = mujoco.Renderer(model, height=size, width=size)
+        fast = self.config.render_quality == "fast"
         out = {}
         for cam in cameras or self.config.cameras or CAMERAS:
             if cam not in CAMERAS:
                 raise InputError(f"unknown camera {cam!r}; choose from: {', '.join(CAMERAS)}")
             self._renderer.update_scene(data, camera=cam)
+            if fast:
+                self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+                self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
             out[f"{cam}_image"] = from_upright(self._renderer.render())
         return out
+
+    def _libero_context(self) -> None:
+        """Make LIBERO's own off-screen GL context current before LIBERO renders. robosuite makes
+        it current only when it is created, and any ``mujoco.Renderer`` (our ``render()``, the
+        demo's video view, another environment in the process) leaves its own current: without
+        this, LIBERO drew every later observation image into the wrong context, and the policy
+        got garbage."""
+        sim = getattr(getattr(self._env, "env", None), "sim", None)
+        ctx = getattr(sim, "_render_context_offscreen", None)
+        gl = getattr(ctx, "gl_ctx", None)
+        if gl is not None:
+            gl.make_current()
 
     # -- privileged state (tests, scripted experts, recording) -------------------------------
     @property
