@@ -14,6 +14,7 @@ from signvla.policy import cli as policy_cli
 from signvla.policy.base import PolicyError
 from signvla.policy.local_vla import cli as local_vla_cli
 from signvla.sim import cli as sim_cli
+from signvla.sim.base import RENDER_QUALITIES
 
 
 def _policy_help() -> str:
@@ -69,8 +70,13 @@ def add_sim_args(p: argparse.ArgumentParser) -> None:
                          "results files and resume as --workers")
     ev.add_argument("--max-steps", type=int, default=None, help="override LIBERO's per-suite budget")
     ev.add_argument("--wait-steps", type=int, default=None, help="no-op steps first (default 10)")
-    ev.add_argument("--image-size", type=int, default=128, help="camera size for image policies")
+    ev.add_argument("--image-size", type=int, default=None,
+                    help="camera size for image policies (default: the size the policy was trained "
+                         "at where it says so, e.g. 64 for local; else 128)")
     ev.add_argument("--replan-steps", type=int, default=None, help="actions executed per chunk")
+    ev.add_argument("--render-quality", choices=RENDER_QUALITIES, default=None,
+                    help="camera render settings: fast (no shadows, reflections, multisampling) or full; default: "
+                         "the simulator's own (tabletop fast, real LIBERO full: LIBERO's renderer)")
     ev.add_argument("--video", metavar="DIR", default=None, help="write one MP4 per episode")
     ev.add_argument("--out", metavar="DIR", default=None,
                     help="episodes.jsonl + results.json here; rerun to resume")
@@ -95,6 +101,9 @@ def add_sim_args(p: argparse.ArgumentParser) -> None:
     co.add_argument("--policy", default="scripted", type=policy_name,
                     help="demonstrator (labels every step); " + _policy_help())
     co.add_argument("--image-size", type=int, default=128, help="recorded camera size (LeRobot LIBERO: 256)")
+    co.add_argument("--render-quality", choices=RENDER_QUALITIES, default=None,
+                    help="camera render settings: fast (no shadows, reflections, multisampling) or full; default: "
+                         "the simulator's own (tabletop fast, real LIBERO full: LIBERO's renderer)")
     co.add_argument("--workers", type=int, default=1, help="parallel worker processes")
     co.add_argument("--ray", default=None, metavar="auto|local|ADDRESS",
                     help="shard episodes over a Ray cluster (as for sim eval)")
@@ -137,7 +146,7 @@ def _eval(args: argparse.Namespace) -> dict[str, Any]:
                      workers=args.workers, ray=args.ray, max_steps=args.max_steps,
                      num_wait_steps=NUM_WAIT_STEPS if args.wait_steps is None else args.wait_steps,
                      image_size=args.image_size, replan_steps=args.replan_steps,
-                     video_dir=args.video, out_dir=args.out)
+                     video_dir=args.video, out_dir=args.out, render_quality=args.render_quality)
     result = evaluate(cfg, progress=bar_factory("episodes", args.quiet))
     info(format_tables(result))
     info(f"wall time {result.wall_s:.1f} s ({len(result.episodes)} episodes, {cfg.pool.describe()})")
@@ -170,7 +179,8 @@ def _collect(args: argparse.Namespace) -> dict[str, Any]:
                         workers=args.workers, ray=args.ray, keep_failures=args.keep_failures,
                         noise=args.noise,
                         learner=learner_name(args.learner) if args.learner else None,
-                        beta=args.beta, replan_steps=args.replan_steps)
+                        beta=args.beta, replan_steps=args.replan_steps,
+                        render_quality=args.render_quality)
     res = collect(cfg, progress=bar_factory("demos", args.quiet))
     info(f"recorded {res.recorded} episodes ({res.failed} failed, {res.skipped_existing} "
          f"already there); dataset now {res.total_episodes} episodes, {res.total_frames} frames "

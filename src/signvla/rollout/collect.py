@@ -34,7 +34,7 @@ from signvla.policy.wrappers import ChunkBroker
 from signvla.rollout.episode import run_episode
 from signvla.rollout.policies import check_policy_name, make_policy
 from signvla.rollout.workers import PoolSpec, run_jobs
-from signvla.sim.base import NUM_WAIT_STEPS
+from signvla.sim.base import NUM_WAIT_STEPS, RENDER_QUALITIES
 from signvla.sim.envs import suite_tasks
 from signvla.sim.suites import SUITES, max_steps
 from signvla.sim.tabletop import SimConfig, rotate_180, task_positions
@@ -59,6 +59,9 @@ class CollectConfig:
     beta: float = 0.0  # DAgger: probability that the demonstrator's own action runs at a step
     replan_steps: int | None = None  # DAgger: learner actions per chunk (None: its own advice)
     per_job: int = 2  # init states per worker job (jobs go round-robin over tasks)
+    # camera render settings: "fast" or "full" (None: the simulator's default; tabletop fast,
+    # real LIBERO full = LIBERO's own renderer, the pictures LIBERO-trained policies saw)
+    render_quality: str | None = None
 
     def __post_init__(self) -> None:
         bad = [s for s in self.suites if s not in SUITES and not s.startswith("libero_")]
@@ -72,6 +75,9 @@ class CollectConfig:
             raise InputError(f"first init state must be >= 0, got {self.first!r}")
         if not 16 <= self.image_size <= 1024:
             raise InputError(f"image_size must be in 16..1024, got {self.image_size}")
+        if self.render_quality is not None and self.render_quality not in RENDER_QUALITIES:
+            raise InputError(f"unknown render quality {self.render_quality!r}; choose one of: "
+                             f"{', '.join(RENDER_QUALITIES)}")
         if not 0.0 <= self.noise <= 1.0:
             raise InputError(f"noise must be in 0..1 (action units), got {self.noise!r}")
         if not 0.0 <= self.beta <= 1.0:
@@ -179,7 +185,8 @@ def _job(cfg: CollectConfig, suite: str, task_id: int, ks: list[int]) -> list[di
     os.environ.setdefault("MUJOCO_GL", "egl")
     expert = Watch(make_policy(cfg.policy))
     student = ChunkBroker(make_policy(cfg.learner), cfg.replan_steps) if cfg.learner else None
-    env = layout_env(suite, task_id, max(ks), SimConfig(image_size=cfg.image_size, render=True))
+    env = layout_env(suite, task_id, max(ks), SimConfig(image_size=cfg.image_size, render=True,
+                                                          render_quality=cfg.render_quality))
     out = []
     try:
         for k in ks:

@@ -24,7 +24,7 @@ from signvla.policy.base import NOOP_ACTION, PolicyError
 from signvla.policy.orientation import to_upright
 from signvla.policy.wrappers import ChunkBroker
 from signvla.sim.base import NUM_WAIT_STEPS
-from signvla.sim.tabletop import CAMERAS
+from signvla.sim.tabletop import CAMERAS, SimConfig
 
 MAX_CONSECUTIVE_POLICY_ERRORS = 20  # then the episode ends as a failure
 
@@ -120,3 +120,22 @@ def policy_cameras(meta) -> tuple[str, ...]:
     want = meta.extra.get("cameras") if isinstance(meta.extra, dict) else None
     cams = tuple(c for c in (want or CAMERAS) if c in CAMERAS)
     return cams or CAMERAS
+
+
+DEFAULT_IMAGE_SIZE = 128  # LIBERO's camera size, for policies that do not say theirs
+
+
+def policy_image_size(meta, image_size: int | None = None) -> int:
+    """``image_size`` if given, else the size the policy was trained at
+    (``metadata.extra["image_size"]``: the local VLA's 64 px), else LIBERO's 128."""
+    if image_size is not None:
+        return int(image_size)
+    want = meta.extra.get("image_size") if isinstance(meta.extra, dict) else None
+    return int(want) if want else DEFAULT_IMAGE_SIZE
+
+
+def sim_config_for(meta, image_size: int | None = None, render_quality: str | None = None) -> SimConfig:
+    """How to build an environment for a policy: render only when it looks, only the cameras
+    it reads, at the size it was trained at (a resized picture differs from a training frame)."""
+    return SimConfig(image_size=policy_image_size(meta, image_size), render=bool(meta.needs_images),
+                     cameras=policy_cameras(meta), render_quality=render_quality)

@@ -19,13 +19,12 @@ import numpy as np
 
 from signvla.errors import InputError, SignVLAError
 from signvla.files import atomic_write_json
-from signvla.rollout.episode import policy_cameras, run_episode
-from signvla.rollout.policies import check_policy_name, make_policy
+from signvla.rollout.episode import run_episode, sim_config_for
+from signvla.rollout.policies import check_policy_name, check_policy_suite, make_policy
 from signvla.rollout.workers import PoolSpec, run_jobs
-from signvla.sim.base import MAX_STEPS, NUM_WAIT_STEPS
+from signvla.sim.base import MAX_STEPS, NUM_WAIT_STEPS, RENDER_QUALITIES
 from signvla.sim.envs import make_env, suite_tasks
 from signvla.sim.suites import SUITES
-from signvla.sim.tabletop import SimConfig
 
 POOL_JOB_EPISODES = 10  # episodes per worker job at most (an episode is logged when its job ends)
 
@@ -42,10 +41,13 @@ class EvalConfig:
     ray: str | None = None  # shard episodes over Ray: "auto", "local" or a cluster address
     num_wait_steps: int = NUM_WAIT_STEPS  # no-op steps before the policy acts (LIBERO: 10)
     max_steps: int | None = None  # policy steps per episode (None: MAX_STEPS[suite])
-    image_size: int = 128  # camera resolution when the policy needs images
+    image_size: int | None = None  # camera size (None: the policy's own, e.g. 64 for local; else 128)
     replan_steps: int | None = None  # actions executed per chunk (None: the policy's advice)
     video_dir: str | None = None  # write one MP4 per episode here (upright agent view)
     out_dir: str | None = None  # episodes.jsonl + results.json here; resumes
+    # camera render settings: "fast" or "full" (None: the simulator's default; tabletop fast,
+    # real LIBERO full = LIBERO's own renderer, the pictures LIBERO-trained policies saw)
+    render_quality: str | None = None
     policy_options: dict[str, Any] = field(default_factory=dict)  # make_policy(**options)
 
     def __post_init__(self) -> None:
@@ -58,9 +60,14 @@ class EvalConfig:
         PoolSpec(self.workers, self.ray)  # names a bad workers or ray value
         if self.num_wait_steps < 0:
             raise InputError(f"num_wait_steps must be >= 0, got {self.num_wait_steps!r}")
+        if self.render_quality is not None and self.render_quality not in RENDER_QUALITIES:
+            raise InputError(f"unknown render quality {self.render_quality!r}; choose one of: "
+                             f"{', '.join(RENDER_QUALITIES)}")
         if self.max_steps is not None and self.max_steps < 1:
             raise InputError(f"max_steps must be >= 1, got {self.max_steps!r}")
         check_policy_name(self.policy)
+        for s in self.suites:
+            check_policy_suite(self.policy, s)
 
     @property
     def pool(self) -> PoolSpec:
@@ -80,9 +87,7 @@ def _work(cfg: EvalConfig, suite: str, task_id: int, init_states: list[int]) -> 
     """One worker job: several episodes of one task, one environment, one policy."""
     policy = make_policy(cfg.policy, **cfg.policy_options)
     meta = policy.metadata
-    want_images = bool(meta.needs_images)
-    env = make_env(suite, task_id, SimConfig(image_size=cfg.image_size, render=want_images,
-                                              cameras=policy_cameras(meta)))
+    env = make_env(suite, task_id, sim_config_for(meta, cfg.image_size, cfg.render_quality))
     out = []
     try:
         for k in init_states:
@@ -211,9 +216,7 @@ def _work_one(cfg: EvalConfig, suite: str, task_id: int, k: int) -> list[dict]:
     if _CACHE.get("env_key") != key:
         if "env" in _CACHE:
             _CACHE.pop("env").close()
-        _CACHE["env"] = make_env(suite, task_id, SimConfig(image_size=cfg.image_size,
-                                                            render=bool(policy.metadata.needs_images),
-                                                            cameras=policy_cameras(policy.metadata)))
+        _CACHE["env"] = make_env(suite, task_id, sim_config_for(policy.metadata, cfg.image_size, cfg.render_quality))
         _CACHE["env_key"] = key
     vid = Path(cfg.video_dir) / suite / f"task{task_id:02d}_ep{k:03d}.mp4" if cfg.video_dir else None
     r = run_episode(_CACHE["env"], policy, k, max_steps=cfg.steps_for(suite),

@@ -40,6 +40,28 @@ def check_policy_name(name: str) -> None:
         raise InputError(f"unknown policy {name!r}; choose one of: {', '.join(policy_names())}")
 
 
+def policy_suites(name: str) -> tuple[str, ...] | None:
+    """The suites a policy is known to act in, or None where any suite may be asked of it
+    (the scripted expert, remote servers, ``local:PATH`` checkpoints without a header). The
+    shipped local VLA reads its header (a small JSON file; no weights are loaded)."""
+    if name != "local":
+        return None
+    from signvla.policy.local_vla.embedded import embedded_path, shipped_header
+    from signvla.policy.local_vla.modeling import read_meta
+
+    head = shipped_header(read_meta(embedded_path(name)))
+    return (str(head["suite"]),) if head else None
+
+
+def check_policy_suite(name: str, suite: str) -> None:
+    """Fail before any episode runs when ``name`` was trained for other suites than ``suite``."""
+    suites = policy_suites(name)
+    if suites is not None and suite not in suites:
+        raise InputError(f"policy {name!r} was trained on the {' / '.join(suites)} suite only, "
+                         f"got --suite {suite!r}; use --suite {suites[0]} or another --policy "
+                         f"(e.g. scripted)")
+
+
 def make_policy(name: str, **options: Any) -> Policy:
     """The policy called ``name``; a bad name's error lists the choices."""
     if not _known(name):
