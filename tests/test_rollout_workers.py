@@ -3,6 +3,7 @@ real Ray cluster that the test starts itself (``ray start --head`` on 127.0.0.1)
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import secrets
@@ -85,10 +86,8 @@ def test_pool_workers_exit_when_their_driver_is_killed(tmp_path):
         if drv.poll() is None:
             drv.kill()
         for p in tmp_path.glob("*.pid"):
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 os.kill(int(p.stem), signal.SIGKILL)
-            except ProcessLookupError:
-                pass
 
 
 def _free_port() -> int:
