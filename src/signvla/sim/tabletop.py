@@ -192,7 +192,7 @@ class TabletopEnv:
         self._sim = self._env.sim
         self._model = self._sim.model._model
         self._data = self._sim.data._data
-        self._renderer = None
+        self._renderers: dict[int, Any] = {}  # size -> mujoco.Renderer (policy view, video view)
         self._init_states = init_states
         self._gripper = self._env.robots[0].gripper
         if isinstance(self._gripper, dict):
@@ -256,9 +256,9 @@ class TabletopEnv:
                         TABLE_TOP_Z, released=not self.grasping(goal.object))
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        for r in self._renderers.values():
+            r.close()
+        self._renderers.clear()
         self._env.close()
 
     # -- state -------------------------------------------------------------------------------
@@ -322,23 +322,23 @@ class TabletopEnv:
         """LIBERO-orientation uint8 images (H, W, 3) keyed like LIBERO (``agentview_image``)."""
         mujoco = require("mujoco")
         size = int(size or self.config.image_size)
-        if self._renderer is None or self._renderer.height != size:
-            if self._renderer is not None:
-                self._renderer.close()
+        renderer = self._renderers.get(size)
+        if renderer is None:  # one per size: the policy's 64 px and the demo's 256 px view
+            # alternate every step, and re-creating a GL context each time cost more than a render
             self._model.vis.global_.offwidth = max(self._model.vis.global_.offwidth, size)
             self._model.vis.global_.offheight = max(self._model.vis.global_.offheight, size)
             fast = self.config.render_quality != "full"
             self._model.vis.quality.offsamples = 0 if fast else 4
-            self._renderer = mujoco.Renderer(self._model, height=size, width=size)
+            renderer = self._renderers[size] = mujoco.Renderer(self._model, height=size, width=size)
             self._scene_opt = mujoco.MjvOption()
             self._scene_opt.geomgroup[:] = 0
             self._scene_opt.geomgroup[1] = 1  # robosuite's visual geoms; group 0 is collision
         out = {}
         for cam in cameras or self.config.cameras:
-            self._renderer.update_scene(self._data, camera=cam, scene_option=self._scene_opt)
-            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = (
+            renderer.update_scene(self._data, camera=cam, scene_option=self._scene_opt)
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = (
                 self.config.render_quality == "full")
-            out[IMAGE_KEYS[cam]] = from_upright(self._renderer.render())
+            out[IMAGE_KEYS[cam]] = from_upright(renderer.render())
         return out
 
     def __enter__(self) -> TabletopEnv:

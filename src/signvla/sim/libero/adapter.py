@@ -234,7 +234,7 @@ class LiberoEnv:
                               instruction=spec.instruction, objects=spec.objects,
                               num_init_states=len(self._init_states))
         self._last_obs: dict[str, Any] = {}
-        self._renderer = None
+        self._renderers: dict[int, Any] = {}  # size -> mujoco.Renderer (policy view, video view)
         self._geometry = scene_geometry(self) if self.config.privileged else {}
 
     # -- Environment protocol ---------------------------------------------------------------
@@ -306,9 +306,9 @@ class LiberoEnv:
         return bool(self._env.check_success())
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        for r in self._renderers.values():
+            r.close()
+        self._renderers.clear()
         env, self._env = getattr(self, "_env", None), None
         if env is not None:
             env.close()
@@ -362,25 +362,24 @@ class LiberoEnv:
 
         size = int(size or self.config.image_size)
         model, data = self.sim.model._model, self.sim.data._data
-        if self._renderer is None or self._renderer.height != size:
-            if self._renderer is not None:
-                self._renderer.close()
+        renderer = self._renderers.get(size)
+        if renderer is None:  # one per size: a policy's and the demo's view alternate each step
             model.vis.global_.offwidth = max(model.vis.global_.offwidth, size)
             model.vis.global_.offheight = max(model.vis.global_.offheight, size)
             fast = self.config.render_quality == "fast"
             if fast:  # read when the context is made; LIBERO's own renderer is not built then
                 model.vis.quality.offsamples = 0
-            self._renderer = mujoco.Renderer(model, height=size, width=size)
+            renderer = self._renderers[size] = mujoco.Renderer(model, height=size, width=size)
         fast = self.config.render_quality == "fast"
         out = {}
         for cam in cameras or self.config.cameras or CAMERAS:
             if cam not in CAMERAS:
                 raise InputError(f"unknown camera {cam!r}; choose from: {', '.join(CAMERAS)}")
-            self._renderer.update_scene(data, camera=cam)
+            renderer.update_scene(data, camera=cam)
             if fast:
-                self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
-                self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-            out[f"{cam}_image"] = from_upright(self._renderer.render())
+                renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+                renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+            out[f"{cam}_image"] = from_upright(renderer.render())
         return out
 
     def _libero_context(self) -> None:
