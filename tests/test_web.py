@@ -30,10 +30,12 @@ import pytest
 from signvla.app.web import (
     FRAME_HEADER,
     ServeConfig,
+    decode_frame,
     image_size,
     is_loopback,
     tokens_equal,
 )
+from signvla.app.web.protocol import hands_json
 from signvla.errors import InputError
 from signvla.stream.rate import RateAdapter
 
@@ -126,7 +128,6 @@ def _jpeg(w=64, h=48) -> bytes:
 
 
 def test_image_header_checks_refuse_bombs_and_junk():
-    from signvla.app.web import decode_frame
 
     cv2 = pytest.importorskip("cv2")
     data = _jpeg(64, 48)
@@ -446,7 +447,8 @@ def test_one_controlling_page_and_dead_mans_stop(served):
 @pytest.mark.slow
 def test_stop_drops_queued_frames(served):
     """Frames captured before STOP must not confirm anything after it: STOP answers the
-    queued ones as dropped (the frame being processed finishes), then the session stops."""
+    queued ones as dropped (the frame being consumed finishes; with the pipelined server, one
+    already past MediaPipe but not yet consumed is dropped too), then the session stops."""
     _wait_idle(served)
     n = 40
     frame = _jpeg(640, 480)
@@ -470,10 +472,71 @@ def test_stop_drops_queued_frames(served):
                 dropped.append(d["seq"])
             elif d["type"] == "state" and "stop" in d:
                 stop_state = d
-    assert dropped and max(done) < min(dropped), (done, dropped)
+    assert dropped and (not done or max(done) < min(dropped)), (done, dropped)
     assert sorted(done + dropped) == list(range(100, 100 + n))
     assert any(e["event"] == "Stop" for e in stop_state["events"])
     assert served.app.runtime.slot.get().stopped
+
+
+@pytest.mark.network
+@pytest.mark.sim
+@pytest.mark.mediapipe
+@pytest.mark.slow
+def test_pipelined_server_replies_equal_the_sequential_sign_side(served, clip):
+    """The server runs frame t+1's decoding and MediaPipe while frame t goes through features,
+    model and session; every reply (order, time, hands, top signs, commit) must be what one
+    thread reading the same JPEG frames one after another gives."""
+    import cv2
+
+    from signvla.app.pipeline import build_pipeline
+    from signvla.data.synth.streams import read_y4m
+    from signvla.stream.live import event_to_dict
+
+    assert served.app.config.pipelined
+    frames, fps = read_y4m(clip)
+    jpegs = [cv2.imencode(".jpg", f[:, :, ::-1])[1].tobytes() for f in frames[:90]]
+    _wait_idle(served)
+    replies = []
+    with _ws(served) as ws:
+        _recv_json(ws, "welcome")
+        for i, jpg in enumerate(jpegs):
+            ws.send(FRAME_HEADER.pack(1, i, 5000.0 + 1000.0 * i / fps) + jpg)  # client ms
+        end = time.monotonic() + 300
+        while len(replies) < len(jpegs):
+            assert time.monotonic() < end, len(replies)
+            m = ws.recv(timeout=120)
+            if isinstance(m, str) and json.loads(m)["type"] in ("frame", "error"):
+                replies.append(json.loads(m))
+    assert [r.get("type") for r in replies] == ["frame"] * len(jpegs), replies[:3]
+    assert [r["seq"] for r in replies] == list(range(len(jpegs)))
+    cfg = served.app.config
+    pipe = build_pipeline(cfg.checkpoint, cfg.suite, cfg.preset, cfg.confirm, aspect=4 / 3)
+    ad = RateAdapter(pipe, cfg.grid_fps, cfg.max_gap_s)
+    c0, s0 = served.app._client_origin  # the server's clock: its origin for this connection
+    last = s0 - 0.1 if s0 else 0.0  # the clock before this connection (WebApp._clock)
+    mine = []
+    try:
+        for i, (jpg, r) in enumerate(zip(jpegs, replies, strict=True)):
+            t = s0 + (5000.0 + 1000.0 * i / fps - c0) / 1000.0  # as exact as the server's
+            t = t if t > last else last + 1e-3  # it never goes back
+            last = t
+            assert abs(t - r["t"]) < 1e-4  # (the reply rounds it)
+            rgb = decode_frame(jpg, cfg.max_frame_side)
+            ad.pipeline.streamer.set_aspect(rgb.shape[1] / rgb.shape[0])
+            out = ad.process(rgb, t)
+            mine.append({"hands": json.loads(json.dumps(hands_json(out.hands))),
+                         "commit": None if out.commit is None else out.commit.gloss,
+                         "events": [event_to_dict(e)["event"] for e in out.events],
+                         "top": [[g, round(p, 4)] for g, p in ad.pipeline.top(1)]})
+    finally:
+        pipe.extractor.close()
+    theirs = [{"hands": r["hands"], "commit": (r["commit"] or {}).get("gloss"),
+               "events": [e["event"] for e in r["events"]], "top": r["top"][:1]}
+              for r in replies]
+    # (top-1 only: the near-zero tail ties, and the two sides break ties differently)
+    for key in ("hands", "top", "commit", "events"):
+        assert [m[key] for m in mine] == [t[key] for t in theirs], key
+    assert sum(1 for r in replies if r["hands"] and any(r["hands"])) > 10  # hands were read
 
 
 # --------------------------------------------------------------------- the browser

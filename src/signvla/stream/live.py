@@ -11,6 +11,7 @@ recorded, so any run can be replayed through the buffer offline.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -71,6 +72,9 @@ class SignPipeline:
         self.frames = 0
         self._last_probs: np.ndarray | None = None
         self._last_ms = -1  # the extractor's last timestamp (ms): MediaPipe wants rising ones
+        # the extractor is used from a landmark thread while reset() may come from another one
+        # (the web app's STOP): MediaPipe's graph must not be reset in the middle of a frame
+        self._extract_lock = threading.Lock()
         self.last_run = None  # the latest :class:`~signvla.stream.pipelining.SignRun`
 
     @property
@@ -87,20 +91,22 @@ class SignPipeline:
     def reset(self) -> None:
         self.streamer.reset()
         self.stabilizer.reset()
-        if self.extractor is not None:
-            self.extractor.reset()
+        with self._extract_lock:
+            if self.extractor is not None:
+                self.extractor.reset()
+            self._last_ms = -1
         self.commits, self.events, self.probs, self.prob_times = [], [], [], []
         self.frames = 0
         self._last_probs = None
-        self._last_ms = -1
 
     def extract(self, rgb: np.ndarray, t: float) -> FrameLandmarks:
         """The landmark stage alone (timed as ``landmarks``): what the landmark thread of
         :meth:`run` does. Timestamps handed to MediaPipe always rise (its VIDEO mode needs it)."""
-        ms = max(int(round(t * 1000)), self._last_ms + 1)
-        self._last_ms = ms
-        with self.timer.stage("landmarks"):
-            return self.extractor.process(rgb, ms)
+        with self._extract_lock:
+            ms = max(int(round(t * 1000)), self._last_ms + 1)
+            self._last_ms = ms
+            with self.timer.stage("landmarks"):
+                return self.extractor.process(rgb, ms)
 
     def process(self, rgb: np.ndarray, t: float) -> StepOutput:
         """Run the whole sign side on one RGB frame taken at time ``t`` (s)."""

@@ -44,6 +44,9 @@ def add_serve_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--view-size", type=int, default=224, help="robot camera size (default 224)")
     p.add_argument("--max-in-flight", type=int, default=3,
                    help="camera frames the page may have unanswered before it drops (default 3)")
+    p.add_argument("--sequential", action="store_true",
+                   help="the whole sign side on one thread, one frame after another (default: "
+                        "decoding and MediaPipe of the next frame overlap the rest of this one)")
 
 
 def config_from_args(args: argparse.Namespace) -> ServeConfig:
@@ -53,7 +56,7 @@ def config_from_args(args: argparse.Namespace) -> ServeConfig:
                            task=args.task, init_state=args.init_state, policy=args.policy,
                            checkpoint=args.checkpoint, preset=args.preset, confirm=args.confirm,
                            view_fps=args.view_fps, view_size=args.view_size,
-                           max_in_flight=args.max_in_flight)
+                           max_in_flight=args.max_in_flight, pipelined=not args.sequential)
     except ValueError as exc:
         raise InputError(str(exc)) from None
 

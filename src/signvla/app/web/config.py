@@ -30,6 +30,7 @@ class ServeConfig:
     max_text_bytes: int = 4096  # largest accepted JSON control message
     max_in_flight: int = 3  # camera frames the page may have unanswered (it drops the rest)
     jpeg_quality: int = 80  # robot view JPEG quality
+    pipelined: bool = True  # decode + MediaPipe of the next frame overlap the rest of this one
 
     def __post_init__(self) -> None:
         if not self.host or any(c.isspace() for c in self.host):

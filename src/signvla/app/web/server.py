@@ -207,7 +207,7 @@ class WebServer:
                 await self._error(ws, f"frame {seq} dropped: the server is busy", seq=seq,
                                   dropped=True)
                 return
-            await queue.put((seq, cms, body))
+            await queue.put((seq, cms, body, app.generation))
             return
         try:
             d = parse_control(msg, cfg.max_text_bytes)
@@ -219,9 +219,11 @@ class WebServer:
             if kind == "stop":
                 # Straight to the slot, ahead of queued frames: the next control step holds.
                 r = await loop.run_in_executor(None, app.stop)
-                # Frames captured before STOP must not confirm anything after it: drop them.
+                # Frames captured before STOP must not confirm anything after it: drop them,
+                # those queued here and those already past MediaPipe (their generation is old).
+                app.generation += 1
                 while not queue.empty():
-                    seq, _, _ = queue.get_nowait()
+                    seq, _, _, _ = queue.get_nowait()
                     await self._send(ws, {"type": "error", "error": f"frame {seq} dropped: STOP",
                                           "seq": seq, "dropped": True})
                 out = await loop.run_in_executor(app.worker, app.stop_session)
@@ -256,12 +258,45 @@ class WebServer:
             await self._error(ws, f"{kind} failed: {type(exc).__name__}: {exc}", about=kind)
 
     async def _frames(self, ws, queue: asyncio.Queue) -> None:
+        """Frames in order through two stages: decode + MediaPipe on ``app.landmarker``, the
+        rest on ``app.worker``, so frame t+1's landmarks overlap frame t's features, model and
+        session (``--sequential``: both on the worker, one frame after the other)."""
+        app = self.app
+        loop = asyncio.get_running_loop()
+        extracted: asyncio.Queue = asyncio.Queue(maxsize=2)  # stage 1 -> 2, in frame order
+
+        async def stage1() -> None:
+            while True:
+                seq, cms, body, gen = await queue.get()
+                fut = loop.run_in_executor(app.landmarker, app.extract_frame, seq, cms, body)
+                await extracted.put((seq, gen, fut))
+
+        feeder = asyncio.create_task(stage1()) if self.config.pipelined else None
+        try:
+            await self._consume(ws, queue, extracted)
+        finally:
+            if feeder is not None:
+                feeder.cancel()
+
+    async def _consume(self, ws, queue: asyncio.Queue, extracted: asyncio.Queue) -> None:
         app = self.app
         loop = asyncio.get_running_loop()
         while True:
-            seq, cms, body = await queue.get()
+            if self.config.pipelined:
+                seq, gen, fut = await extracted.get()
+            else:
+                seq, cms, body, gen = await queue.get()
+                fut = None
             try:
-                out = await loop.run_in_executor(app.worker, app.process_frame, seq, cms, body)
+                if fut is None:
+                    out = await loop.run_in_executor(app.worker, app.process_frame, seq, cms, body)
+                else:
+                    x = await fut
+                    if gen != app.generation:  # received before a STOP: never consumed
+                        await self._send(ws, {"type": "error", "error": f"frame {seq} dropped: "
+                                              "STOP", "seq": seq, "dropped": True})
+                        continue
+                    out = await loop.run_in_executor(app.worker, app.consume_frame, x)
             except InputError as exc:
                 app.frames_bad += 1
                 await self._error(ws, f"frame {seq}: {exc}", seq=seq)

@@ -2,8 +2,12 @@
 
 :class:`WebApp` holds what all connections share and does the work behind each message
 (a camera frame, a typed gloss, STOP, a scene reset); the server only moves messages. The sign
-side always runs on :attr:`WebApp.worker`, one thread, so frames and glosses reach the session
-in order; STOP goes to the instruction slot from any thread, ahead of queued frames.
+side from landmarks on always runs on :attr:`WebApp.worker`, one thread, so frames and glosses
+reach the session in order; a frame's decoding and MediaPipe run before that on
+:attr:`WebApp.landmarker`, so the next frame's landmarks overlap this frame's features, model
+and session (both release the GIL in native code). STOP goes to the instruction slot from any
+thread, ahead of queued frames, and bumps :attr:`WebApp.generation` so frames received before
+it are dropped unconsumed.
 """
 
 from __future__ import annotations
@@ -34,6 +38,8 @@ class WebApp:
         self.load_error: str | None = None
         self.ready = threading.Event()
         self.worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sign-side")
+        self.landmarker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="landmarks")
+        self.generation = 0  # bumped by STOP: frames received before it are not consumed
         self.active = None  # the controlling connection
         self.connections = 0
         self.typed: list[dict] = []  # glosses typed or clicked (YES/NO buttons), not recognised
@@ -56,6 +62,7 @@ class WebApp:
             self.ready.set()
 
     def close(self) -> dict | None:
+        self.landmarker.shutdown(wait=True, cancel_futures=True)
         self.worker.shutdown(wait=True, cancel_futures=True)
         rt = self.runtime
         self.runtime = None
@@ -142,16 +149,33 @@ class WebApp:
             rt.pipeline.session.reset()
 
     def process_frame(self, seq: int, client_ms: float, data: bytes) -> dict:
+        """Both stages of one frame, one after the other (``serve --sequential``, tests)."""
+        return self.consume_frame(self.extract_frame(seq, client_ms, data))
+
+    def extract_frame(self, seq: int, client_ms: float, data: bytes) -> dict:
+        """Stage 1, on :attr:`landmarker`, in frame order: decode, the sign-side clock,
+        MediaPipe. Touches nothing stage 2 reads."""
         rt = self.runtime
         if rt is None:
             raise InputError(self.load_error or "the runtime is still starting; try again shortly")
         rgb = decode_frame(data, self.config.max_frame_side)
-        h, w = rgb.shape[:2]
-        rt.pipeline.streamer.set_aspect(w / h)
         t = self._clock(client_ms)
         t0 = time.perf_counter()
-        out = rt.process(rgb, t)
-        ms = (time.perf_counter() - t0) * 1000.0
+        hands = rt.pipeline.extract(rgb, t)
+        return {"seq": seq, "t": t, "size": (rgb.shape[1], rgb.shape[0]), "hands": hands,
+                "landmarks_ms": (time.perf_counter() - t0) * 1000.0}
+
+    def consume_frame(self, x: dict) -> dict:
+        """Stage 2, on :attr:`worker`, in frame order: features, model, buffer, session, and
+        the reply for the page."""
+        rt = self.runtime
+        if rt is None:
+            raise InputError(self.load_error or "the runtime is still starting; try again shortly")
+        seq, t, (w, h) = x["seq"], x["t"], x["size"]
+        rt.pipeline.streamer.set_aspect(w / h)
+        t0 = time.perf_counter()
+        out = rt.process_landmarks(x["hands"], t)
+        ms = x["landmarks_ms"] + (time.perf_counter() - t0) * 1000.0
         self.stats["frames"] += 1
         from signvla.stream.live import event_to_dict
 

@@ -15,16 +15,15 @@ from signvla.errors import InputError
 def build_robot_side(config: ServeConfig):
     """(policy, environment) for the configured policy name and suite task; the environment
     renders camera images only when the policy looks at them."""
+    from signvla.rollout.episode import sim_config_for
     from signvla.rollout.policies import make_policy
     from signvla.sim.envs import make_env
-    from signvla.sim.tabletop import SimConfig
 
     try:
         policy = make_policy(config.policy)
     except KeyError as exc:
         raise InputError(str(exc.args[0])) from None
-    needs_images = bool(getattr(policy.metadata, "needs_images", True))
-    env = make_env(config.suite, config.task, SimConfig(render=needs_images))
+    env = make_env(config.suite, config.task, sim_config_for(policy.metadata))
     return policy, env
 
 
