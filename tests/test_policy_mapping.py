@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from signvla.errors import InputError
@@ -35,6 +35,7 @@ def test_quat2axisangle_matches_robosuite_reference_values():
 
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda v: np.linalg.norm(v) > 1e-3))
+@example([0.0, 0.0, 7.94728597e-08, -1.0])  # the near-(w = -1) case hypothesis once found
 def test_axisangle2quat_inverts_quat2axisangle(v):
     q = np.asarray(v) / np.linalg.norm(v)
     back = m.axisangle2quat(m.quat2axisangle(q))
@@ -42,8 +43,12 @@ def test_axisangle2quat_inverts_quat2axisangle(v):
         assert np.allclose(back, [0, 0, 0, 1])
     elif abs(q[3]) < 0.999:
         assert np.allclose(back, q, atol=1e-6)  # the same quaternion, not just up to sign
-    else:  # near w = -1 upstream's formula itself loses digits; the rotation still survives
-        assert min(np.abs(back - q).max(), np.abs(back + q).max()) < 1e-3
+    else:  # near w = -1 upstream's formula itself loses digits: it takes sin(angle/2) from
+        # sqrt(1 - w^2), whose relative error is ~1e-16 / (1 - w^2) (hypothesis found a
+        # quaternion with x = y = 0, z = 8e-8 that comes back 0.025 away); within that, the
+        # rotation survives
+        tol = 1e-3 + 1e-15 / (1.0 - q[3] ** 2 + 1e-300)
+        assert min(np.abs(back - q).max(), np.abs(back + q).max()) < tol
 
 
 def test_rotate180_and_gripper_conventions():
