@@ -1,7 +1,10 @@
 """The README's main command, `signvla demo`, end to end on the embedded defaults: the rendered
-SYNTHETIC signer (held-out signer 100) signs PICK BUTTER PUT IN BASKET YES, the real MediaPipe
-and the live recognizer read the video, the instruction is confirmed and the scripted expert
-carries it out in real LIBERO-Object (the tabletop object suite where LIBERO is not installed); the run writes the side-by-side video and the reports."""
+SYNTHETIC signer (held-out signer 100) signs PICK TOMATO SAUCE PUT IN BASKET YES, the real
+MediaPipe and the live recognizer read the video, the instruction is confirmed and the shipped
+learned policy (the local VLA, trained in the tabletop object suite) carries it out from an init
+state its evaluation measured; and with --policy scripted the privileged expert does the butter
+task in real LIBERO-Object (the tabletop object suite where LIBERO is not installed). Each run
+writes the side-by-side video and the reports."""
 
 from __future__ import annotations
 
@@ -23,21 +26,37 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.mark.slow
 @pytest.mark.mediapipe
 @pytest.mark.sim
-def test_demo_signs_a_command_and_the_robot_does_it(tmp_path):
+@pytest.mark.parametrize("variant", ["default", "scripted"])
+def test_demo_signs_a_command_and_the_robot_does_it(tmp_path, variant):
     out = tmp_path / "demo"
-    r = subprocess.run([sys.executable, "-m", "signvla.cli", "demo", "--json", "--out", str(out)],
+    extra = [] if variant == "default" else ["--policy", "scripted", "--command",
+                                             "PICK BUTTER PUT IN BASKET"]
+    r = subprocess.run([sys.executable, "-m", "signvla.cli", "demo", "--json", "--out", str(out),
+                        *extra],
                        capture_output=True, text=True, timeout=1200,
                        env={"PYTHONPATH": str(REPO / "src"), "SIGNVLA_NO_PROGRESS": "1",
                             "PATH": "/usr/bin:/bin", "MUJOCO_GL": "egl", "HOME": str(tmp_path)})
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads(r.stdout)
     assert rep["synthetic_signer"] is True
-    # the main job runs in real LIBERO-Object where the set-up installed it
-    from signvla.sim.libero import libero_available
+    if variant == "default":  # the learned policy, in the suite it was trained in
+        obj, glosses = "tomato sauce", ["PICK", "TOMATO", "SAUCE", "PUT", "IN", "BASKET", "YES"]
+        assert rep["suite"] == "object" and rep["config"]["policy"] == "local"
+        assert "learned local VLA" in rep["policy_description"], rep["policy_description"]
+        assert "learned VLA" in rep["policy_label"]
+        assert "succeeded from on this task" in rep["init_state_why"]
+        from signvla.policy.local_vla.embedded import embedded_path
+        from signvla.policy.local_vla.modeling import read_meta
 
-    assert rep["suite"] == ("libero_object" if libero_available() else "object"), rep["suite"]
-    assert rep["recognized_glosses"] == ["PICK", "BUTTER", "PUT", "IN", "BASKET", "YES"], rep["commits"]
-    assert rep["instruction"] == "pick up the butter and place it in the basket"
+        won = read_meta(embedded_path())["shipped"]["measured"]["succeeded"][str(rep["task_id"])]
+        assert rep["init_state"] == won[0]
+    else:  # the scripted expert in real LIBERO-Object where the set-up installed it
+        from signvla.sim.libero import libero_available
+
+        obj, glosses = "butter", ["PICK", "BUTTER", "PUT", "IN", "BASKET", "YES"]
+        assert rep["suite"] == ("libero_object" if libero_available() else "object"), rep["suite"]
+    assert rep["recognized_glosses"] == glosses, rep["commits"]
+    assert rep["instruction"] == f"pick up the {obj} and place it in the basket"
     assert rep["instruction_correct"] and rep["success"], rep
     assert rep["policy_faults"] == []
     # The instruction runs from the control step its YES was committed on.
@@ -45,7 +64,7 @@ def test_demo_signs_a_command_and_the_robot_does_it(tmp_path):
     for name in ("demo.mp4", "signer.mp4", "report.json", "report.md", "frame_success.png"):
         assert (out / name).stat().st_size > 0, name
     assert json.loads((out / "report.json").read_text())["success"] is True
-    assert "pick up the butter" in (out / "report.md").read_text()
+    assert f"pick up the {obj}" in (out / "report.md").read_text()
     # The story at a readable pace: the start, the pending command, the first action and the
     # result held on screen for HOLD_RESULT_S after the success (not one 1/20 s frame).
     for name in ("start", "pending", "first_action", "success", "result_held"):

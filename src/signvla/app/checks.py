@@ -96,7 +96,7 @@ def check_app_names(*, suite: str | None = None, task: int | None = None,
                     synthetic_ok: bool = False) -> None:
     """Check each given name (cheap: no model, no simulator, no video is loaded)."""
     from signvla.recognition.predict import resolve_checkpoint
-    from signvla.rollout.policies import check_policy_name
+    from signvla.rollout.policies import check_policy_name, check_policy_suite
     from signvla.sim.envs import check_tasks
 
     if suite is not None:
@@ -107,6 +107,8 @@ def check_app_names(*, suite: str | None = None, task: int | None = None,
         check_tasks(suite, tasks)
     if policy is not None:
         check_policy_name(policy)
+    if policy is not None and suite is not None:
+        check_policy_suite(policy, suite)
     if checkpoint is not None:
         resolve_checkpoint(checkpoint)
     if preset is not None:

@@ -27,11 +27,18 @@ def suite_help() -> str:
     return "suite whose scene is on the table: " + ", ".join(scene_suites())
 
 
-def resolve_demo_suite(suite: str) -> str:
-    """``auto``: real LIBERO-Object, the paper's benchmark, where LIBERO is installed (the set-up
+def resolve_demo_suite(suite: str, policy: str = "scripted") -> str:
+    """``auto``: the suite a policy was trained for where it says (the shipped ``local`` VLA's
+    header); else real LIBERO-Object, the paper's benchmark, where LIBERO is installed (the set-up
     installs it); else the project's tabletop ``object`` suite, saying why."""
     if suite != "auto":
         return suite
+    from signvla.rollout.policies import check_policy_name, policy_suites
+
+    check_policy_name(policy)
+    trained = policy_suites(policy)
+    if trained:
+        return trained[0]
     from signvla.sim.libero import INSTALL_HELP, libero_available
 
     if libero_available():
@@ -44,22 +51,30 @@ def resolve_demo_suite(suite: str) -> str:
 
 
 def add_demo_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--command", default="PICK BUTTER PUT IN BASKET",
-                   help="glosses the synthetic signer signs (default: PICK BUTTER PUT IN BASKET)")
+    from signvla.app.demo import DemoConfig as DemoDefaults  # one place for the defaults
+
+    p.add_argument("--command", default=DemoDefaults.command,
+                   help=f"glosses the synthetic signer signs (default: {DemoDefaults.command})")
     p.add_argument("--confirm-sign", default="YES",
                    help="confirmation sign appended to the command ('' = execute without YES)")
     p.add_argument("--suite", default="auto",
-                   help="auto (real LIBERO-Object where installed, else the tabletop 'object' "
-                        "suite) or a " + suite_help())
+                   help="auto (the suite the policy was trained in, for the shipped learned one "
+                        "the tabletop 'object' suite; else real LIBERO-Object where installed, "
+                        "else the tabletop 'object' suite) or a " + suite_help())
     p.add_argument("--task", type=int, default=None,
                    help="task id of the scene (default: the task the command names)")
-    p.add_argument("--policy", default="scripted", help=policy_help())
+    p.add_argument("--policy", default=DemoDefaults.policy,
+                   help=policy_help() + f" (default {DemoDefaults.policy}: the shipped learned "
+                   "VLA, trained in the tabletop object suite; scripted: the privileged expert, "
+                   "which with --suite auto runs in real LIBERO-Object)")
     p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help=checkpoint_help())
     p.add_argument("--source", default="synthetic",
                    help="'synthetic' (rendered signer) or a video file / image folder")
     p.add_argument("--signer", type=int, default=100, help="synthetic signer id (>= 100: never seen in training)")
     p.add_argument("--seed", type=int, default=0, help="synthetic signer seed")
-    p.add_argument("--init-state", type=int, default=0, help="fixed initial state of the task")
+    p.add_argument("--init-state", type=int, default=None,
+                   help="fixed initial state of the task (default 0; for the shipped learned "
+                        "policy the first evaluation init state it succeeded from on the task)")
     p.add_argument("--out", default="runs/demo", metavar="DIR",
                    help="output folder: demo.mp4, signer.mp4, report.md/json, frame_*.png")
     p.add_argument("--view-size", type=int, default=256, help="robot camera size in the video")
@@ -74,7 +89,7 @@ def cmd_demo(args: argparse.Namespace) -> dict:
 
     check_dir_out("--out", args.out, "demo.mp4")
     cfg = DemoConfig(command=args.command, confirm_sign=args.confirm_sign,
-                     suite=resolve_demo_suite(args.suite),
+                     suite=resolve_demo_suite(args.suite, args.policy),
                      task_id=args.task, policy=args.policy, checkpoint=args.checkpoint,
                      source=args.source, signer=args.signer, seed=args.seed,
                      init_state=args.init_state, out=args.out, view_size=args.view_size,

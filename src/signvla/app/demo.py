@@ -26,16 +26,22 @@ from signvla.recognition.predict import DEFAULT_CHECKPOINT
 class DemoConfig:
     """One demo run."""
 
-    command: str = "PICK BUTTER PUT IN BASKET"  # glosses the synthetic signer signs
+    # glosses the synthetic signer signs (tomato sauce: signable with command signs alone, and
+    # the shipped learned policy's best such task, 9/10 over the evaluation init states)
+    command: str = "PICK TOMATO SAUCE PUT IN BASKET"
     confirm_sign: str = "YES"  # appended confirmation sign ("" = none, and no confirmation rule)
     suite: str = "object"  # tabletop suite (object, goal)
     task_id: int | None = None  # scene task; None = the task the command names
-    policy: str = "scripted"  # any policy name (scripted, local:PATH, gr00t://HOST:PORT, ...)
+    # any policy name: local (the shipped learned VLA), scripted, local:PATH, gr00t://HOST:PORT, ...
+    policy: str = "local"
     checkpoint: str = DEFAULT_CHECKPOINT  # recognizer: embedded name or checkpoint path
     source: str = "synthetic"  # "synthetic" (rendered signer) or a video file / folder / webcam:N
     signer: int = 100  # synthetic signer id (>= 100: never seen in training)
     seed: int = 0  # synthetic signer seed
-    init_state: int = 0  # fixed initial state of the task
+    # fixed initial state of the task; None: 0, or for a shipped learned policy the first of the
+    # evaluation init states it succeeded from on this task (measured, not hoped; the report says
+    # how often it succeeded there)
+    init_state: int | None = None
     out: str = "runs/demo"  # output folder
     view_size: int = 256  # robot camera size in the video
     preset: str = "live"  # stability buffer preset (the paper's buffer + a same-gloss repeat gap)
@@ -51,6 +57,8 @@ class DemoConfig:
             raise ValueError("DemoConfig.command must name at least one gloss")
         if self.task_id is not None and self.task_id < 0:
             raise ValueError(f"DemoConfig.task_id must be >= 0, got {self.task_id!r}")
+        if self.init_state is not None and self.init_state < 0:
+            raise ValueError(f"DemoConfig.init_state must be >= 0, got {self.init_state!r}")
         if not 64 <= self.view_size <= 1024:
             raise ValueError(f"DemoConfig.view_size must be in 64..1024, got {self.view_size!r}")
 
@@ -220,15 +228,48 @@ def _frames_for(cfg: DemoConfig, out: Path):
     return list(src), float(src.fps), tuple(src.size), None
 
 
+def demo_init_state(requested: int | None, meta, task_id: int) -> tuple[int, str]:
+    """(the init state, why): the one asked for, else for a shipped learned policy the first
+    evaluation init state it succeeded from on this task, else 0."""
+    if requested is not None:
+        return int(requested), "asked for (--init-state)"
+    head = (meta.extra or {}).get("shipped") if isinstance(meta.extra, dict) else None
+    if head:
+        m = head["measured"]
+        won = m.get("succeeded", {}).get(str(task_id), [])
+        n = m["episodes"] // max(1, len(m["per_task"]))
+        if won:
+            return int(won[0]), (f"the first evaluation init state the learned policy succeeded "
+                                 f"from on this task ({len(won)}/{n} did)")
+        return 0, f"the learned policy succeeded from none of this task's {n} evaluation init states"
+    return 0, "the default"
+
+
+def policy_label(name: str, meta, task_id: int) -> tuple[str, str]:
+    """(the video's one-line policy label, the report's description). A learned policy says so,
+    with what it measured on this task; the scripted expert says it reads simulator state."""
+    extra = meta.extra if isinstance(meta.extra, dict) else {}
+    head = extra.get("shipped")
+    if head:
+        per = head["measured"]["per_task"]
+        here = (f"; {per[task_id]}/{head['measured']['episodes'] // len(per)} on this task"
+                if task_id < len(per) else "")
+        return (f"{name} (learned VLA, cameras only, trained in this tabletop{here})",
+                str(extra.get("description")))
+    if name == "scripted":
+        return name, "scripted expert (reads the simulator's object poses; sees no camera)"
+    return name, str(extra.get("description") or name)
+
+
 def run_demo(cfg: DemoConfig) -> dict[str, Any]:
     from signvla.app.checks import check_app_names
     from signvla.app.pipeline import build_pipeline
     from signvla.app.runtime import InstructionSlot, RobotController, RuntimeConfig, run_lockstep
     from signvla.app.scenario import command_task
     from signvla.app.video import VideoWriter
+    from signvla.rollout.episode import sim_config_for
     from signvla.rollout.policies import make_policy
     from signvla.sim.envs import make_env
-    from signvla.sim.tabletop import SimConfig
 
     t_start = time.perf_counter()
     # every name first: rendering the signer takes a minute, a typo must not wait for it
@@ -247,18 +288,19 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
                               "yes" if cfg.confirm_sign else "none",
                               aspect=size[0] / size[1] if size[1] else 1.0)
     policy = make_policy(cfg.policy)
-    needs_images = bool(getattr(policy.metadata, "needs_images", True))
-    env = make_env(cfg.suite, task_id, SimConfig(render=needs_images))
+    env = make_env(cfg.suite, task_id, sim_config_for(policy.metadata))
     slot = InstructionSlot()
     rcfg = RuntimeConfig(view_size=cfg.view_size, max_steps=cfg.max_steps)
     writer = VideoWriter(out / "demo.mp4", fps=rcfg.control_hz) if cfg.record_video else None
-    comp = Compositor(writer, env, pipeline, cfg.policy, env.task.instruction, cfg.view_size,
+    label, described = policy_label(cfg.policy, policy.metadata, task_id)
+    init_state, init_why = demo_init_state(cfg.init_state, policy.metadata, task_id)
+    comp = Compositor(writer, env, pipeline, label, env.task.instruction, cfg.view_size,
                       cfg.source == "synthetic", control_hz=rcfg.control_hz)
     controller = RobotController(env, policy, slot, rcfg,
                                  on_step=comp.on_step if writer is not None else None)
     bar = progress_bar(len(frames), desc="signing -> robot", quiet=cfg.quiet)
     try:
-        result = run_lockstep(frames, pipeline, controller, fps, cfg.init_state,
+        result = run_lockstep(frames, pipeline, controller, fps, init_state,
                               on_frame=comp.on_frame if writer is not None else None,
                               progress=bar.update,
                               on_signing_done=lambda: setattr(comp, "signing_done", True),
@@ -293,6 +335,7 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
         "synthetic_signer": cfg.source == "synthetic",
         "config": asdict(cfg),
         "suite": cfg.suite, "task_id": task_id, "task_instruction": env.task.instruction,
+        "init_state": init_state, "init_state_why": init_why,
         "signed": truth["glosses"] if truth else None,
         "truth_segments": truth["segments"] if truth else None,
         "recognized_glosses": result.glosses,
@@ -306,6 +349,8 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
         "wait_steps": rcfg.wait_steps,
         "frames": result.frames,
         "policy_faults": result.faults[:20],
+        "policy_label": label,
+        "policy_description": described,
         "latency": result.latency,
         "timing_ms": result.timing,
         "video": str(video) if video else None,
@@ -344,12 +389,13 @@ def markdown_report(r: dict[str, Any]) -> str:
 | | |
 |---|---|
 | suite / task | {r['suite']} / {r['task_id']}: "{r['task_instruction']}" |
+| init state | {r.get('init_state')} ({r.get('init_state_why')}) |
 | signed | {' '.join(r['signed'] or []) or '(video)'} |
 | recognised glosses | {' '.join(r['recognized_glosses']) or '(none)'} |
 | instruction | {r['instruction']!s} |
 | instruction correct | {r['instruction_correct']} |
 | task success | {_success_text(r)} |
-| policy | {r['config']['policy']} |
+| policy | {r['config']['policy']}: {r.get('policy_description') or r['config']['policy']} |
 | confirm -> first action | {lat.get('p50', 'n/a')} control steps |
 | wall time | {r['wall_s']:.1f} s |
 

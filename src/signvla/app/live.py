@@ -16,9 +16,9 @@ def run_live(args: argparse.Namespace) -> dict[str, Any]:
     from signvla._optional import require
     from signvla.app.pipeline import build_pipeline
     from signvla.app.runtime import InstructionSlot, LiveRuntime, RobotController, RuntimeConfig
+    from signvla.rollout.episode import sim_config_for
     from signvla.rollout.policies import make_policy
     from signvla.sim.envs import make_env
-    from signvla.sim.tabletop import SimConfig
     from signvla.sources import open_source
     from signvla.stream.overlay import draw_hands, draw_panel, put_text
 
@@ -44,7 +44,7 @@ def run_live(args: argparse.Namespace) -> dict[str, Any]:
     pipeline = build_pipeline(args.checkpoint, args.suite, "live", args.confirm,
                               mirrored=args.mirrored, aspect=w / h if w and h else 1.0)
     policy = make_policy(args.policy)
-    env = make_env(args.suite, args.task, SimConfig(render=bool(policy.metadata.needs_images)))
+    env = make_env(args.suite, args.task, sim_config_for(policy.metadata))
     controller = RobotController(env, policy, InstructionSlot(), RuntimeConfig())
     rt = LiveRuntime(pipeline, controller)
     show = not args.headless and bool(os.environ.get("DISPLAY"))

@@ -46,7 +46,8 @@ def default_chunk(protocol: str, policy_horizon: int, openvla_variant: str = "op
 def add_serve_policy_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--protocol", required=True, choices=PROTOCOLS, help="wire protocol to speak")
     p.add_argument("--policy", required=True,
-                   help="policy to serve: scripted, local:PATH, or a remote name (a bridge)")
+                   help="policy to serve: scripted, local (the shipped local VLA), local:PATH, or a "
+                        "remote name (a bridge)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=None,
                    help="port (default: gr00t 5555, openpi/openvla 8000; 0 = any free port)")
@@ -124,11 +125,21 @@ def check_serve_policy_args(args: argparse.Namespace) -> None:
         raise InputError(f"--max-connections must be >= 1, got {args.max_connections!r}")
 
 
+def check_protocol_carries_cameras(protocol: str, openvla_variant: str, meta: Any) -> None:
+    """Refuse, before serving, a policy that reads a camera the protocol does not carry: plain
+    OpenVLA's /act sends the agent view only (OFT adds the wrist view and the state)."""
+    cams = (meta.extra or {}).get("cameras", []) if isinstance(meta.extra, dict) else []
+    if protocol == "openvla" and openvla_variant == "openvla" and "robot0_eye_in_hand" in cams:
+        raise InputError(f"policy {meta.name!r} reads the wrist camera, which the plain OpenVLA "
+                         "protocol does not carry; use --openvla-variant oft (wrist view + state)")
+
+
 def serve_policy(args: argparse.Namespace, policy: Any) -> dict[str, Any]:
     """Serve ``policy`` as ``signvla serve-policy`` says, until stopped; the run's summary.
     (The command itself is registered by the rollout layer, whose registry also knows the
     simulator's scripted expert.)"""
     check_serve_policy_args(args)
+    check_protocol_carries_cameras(args.protocol, args.openvla_variant, policy.metadata)
     token = args.api_token or os.environ.get("SIGNVLA_SERVE_TOKEN") or None
     from signvla.policy.serving import ServerLimits
 

@@ -41,9 +41,14 @@ def _remote(name: str, **kw: Any) -> Policy:
 
 
 def _local(name: str, **kw: Any) -> Policy:
-    """``local:PATH`` (or ``local://PATH``): a checkpoint folder of the local VLA."""
+    """``local:PATH`` (or ``local://PATH``): a checkpoint folder of the local VLA; plain
+    ``local``: the one shipped in the package (:mod:`signvla.policy.local_vla.embedded`)."""
     from signvla.policy.local_vla import LocalVLAPolicy
 
+    if name == "local":
+        from signvla.policy.local_vla.embedded import embedded_path
+
+        return LocalVLAPolicy(embedded_path(name), name=name, **kw)
     path = name.split(":", 1)[1]
     path = path[2:] if path.startswith("//") else path
     if not path:
@@ -54,6 +59,7 @@ def _local(name: str, **kw: Any) -> Policy:
 # name -> factory(name, **options)
 POLICIES: dict[str, Callable[..., Policy]] = {
     "echo": _echo,  # diagnostic: reflects its observation (wiring checks), not a controller
+    "local": _local,  # the local VLA shipped in the package (tabletop-trained; see its header)
 }
 # scheme (before "://" or ":") -> factory(full name, **options)
 SCHEMES: dict[str, Callable[..., Policy]] = {

@@ -12,6 +12,7 @@ from signvla.errors import InputError
 from signvla.policy.base import Observation, PolicyError, PolicyMetadata
 from signvla.policy.lerobot import libero_state
 from signvla.policy.local_vla.configuration import AGENT_KEY, WRIST_KEY, LocalVLAConfig
+from signvla.policy.local_vla.embedded import describe, shipped_header
 from signvla.policy.local_vla.modeling import load_model
 from signvla.policy.local_vla.processor import encode_text, obs_image
 
@@ -19,9 +20,11 @@ from signvla.policy.local_vla.processor import encode_text, obs_image
 class LocalVLAPolicy:
     """``local:PATH``: the trained network as a :class:`signvla.policy.base.Policy`."""
 
-    def __init__(self, path: str | os.PathLike, threads: int | None = None) -> None:
+    def __init__(self, path: str | os.PathLike, threads: int | None = None,
+                 name: str | None = None) -> None:
         torch = require("torch", purpose="the local VLA policy")
         self.path = str(path)
+        self.name = name or f"local:{self.path}"  # "local" for the shipped one
         self.model, self.meta = load_model(path)
         self.cfg = LocalVLAConfig.from_dict(self.meta["config"])
         torch.set_num_threads(int(threads or self.cfg.threads))
@@ -33,10 +36,12 @@ class LocalVLAPolicy:
     @property
     def metadata(self) -> PolicyMetadata:
         return PolicyMetadata(
-            name=f"local:{self.path}", action_horizon=self.cfg.horizon, needs_images=True,
+            name=self.name, action_horizon=self.cfg.horizon, needs_images=True,
             extra={"replan_steps": self.cfg.replan_steps, "image_size": self.cfg.image_size,
                    "cameras": list(self.cameras), "instructions": list(self.meta["instructions"]),
-                   "trained_steps": self.meta["train"]["step"]})
+                   "trained_steps": self.meta["train"]["step"],
+                   "description": describe(self.meta),
+                   **({"shipped": head} if (head := shipped_header(self.meta)) else {})})
 
     def reset(self) -> None:
         """Stateless between calls: nothing to clear."""

@@ -1,0 +1,133 @@
+"""The local VLA shipped in the package (``--policy local``): its header, its suite, one episode.
+
+The checkpoint is real (trained on the synthetic tabletop's scripted-expert demos; see its
+header and docs/local_vla.md); these tests read it as a user's command does.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from signvla.errors import InputError
+from signvla.policy.local_vla.embedded import HEADER_KEYS, describe, embedded_path, ship
+from signvla.policy.local_vla.modeling import read_meta
+from signvla.rollout.policies import check_policy_suite, make_policy, policy_suites
+from signvla.sim.envs import make_env, suite_tasks
+
+
+@pytest.fixture(scope="module")
+def policy():
+    return make_policy("local")
+
+
+def test_header_names_its_world_suite_cameras_and_measured_success():
+    meta = read_meta(embedded_path())
+    head = meta["shipped"]
+    assert set(HEADER_KEYS) <= set(head)
+    assert head["suite"] == "object" and "synthetic" in head["world"].lower()
+    assert head["image_size"] == meta["config"]["image_size"] == 64
+    m = head["measured"]
+    assert len(m["per_task"]) == len(suite_tasks("object"))
+    assert sum(m["per_task"]) == m["successes"] <= m["episodes"]
+    assert m["success_rate"] == pytest.approx(m["successes"] / m["episodes"])
+    assert "sim eval" in m["command"] and "--policy" in m["command"]
+    # it was trained on every instruction of its suite, so each one is encodable
+    tasks = suite_tasks("object")
+    assert {t.instruction for t in tasks} <= set(meta["instructions"])
+    assert str(m["successes"]) in describe(meta)
+
+
+def test_policy_metadata_says_what_it_reads(policy):
+    md = policy.metadata
+    assert md.name == "local" and md.needs_images
+    assert md.extra["image_size"] == 64 and md.extra["cameras"][0] == "agentview"
+    assert md.extra["shipped"]["suite"] == "object"
+
+
+def test_suite_check_refuses_other_worlds_before_work():
+    assert policy_suites("local") == ("object",)
+    check_policy_suite("local", "object")
+    with pytest.raises(InputError, match="libero_object.*--suite object"):
+        check_policy_suite("local", "libero_object")
+    assert policy_suites("scripted") is None
+
+
+def test_one_short_closed_loop_episode(policy):
+    from signvla.rollout.episode import run_episode, sim_config_for
+
+    env = make_env("object", 0, sim_config_for(policy.metadata))
+    seen: list[np.ndarray] = []
+    try:
+        r = run_episode(env, policy, 0, max_steps=24,
+                        on_step=lambda obs, action, nxt, info: seen.append(np.array(action)))
+    finally:
+        env.close()
+    assert r.error is None and r.policy_errors == 0 and r.steps == 24
+    acts = np.stack(seen)
+    assert acts.shape == (24, 7) and np.isfinite(acts).all()
+    assert np.abs(acts[:, :3]).max() > 0.05  # it moves the arm (toward the object), not a no-op
+
+
+def test_ship_copies_weights_and_header_and_refuses_a_short_header(tmp_path):
+    src = embedded_path()
+    head = read_meta(src)["shipped"]
+    out = ship(src, head, tmp_path / "copy")
+    assert (out / "model.pt").read_bytes() == (src / "model.pt").read_bytes()
+    assert json.loads((out / "config.json").read_text())["shipped"] == head
+    assert not (out / "train_state.pt").exists()
+    short = {k: v for k, v in head.items() if k != "measured"}
+    with pytest.raises(InputError, match="measured"):
+        ship(src, short, tmp_path / "bad")
+    with pytest.raises(InputError, match="image_size"):
+        ship(src, {**head, "image_size": 128}, tmp_path / "bad2")
+
+
+# openpi's and OpenVLA-OFT's LIBERO clients send 224 px images (openpi padded), which the
+# policy shrinks back to 64 px: not bit-identical pictures, so the first action agrees only
+# approximately (seen: 0.010); GR00T's client sends the camera as it is
+SERVE_CASES = {"gr00t": ((), "gr00t", 1e-4), "openpi": ((), "openpi", 0.05),
+               "oft": (("--openvla-variant", "oft"), "openvla", 0.05)}
+
+
+@pytest.mark.network
+@pytest.mark.slow
+@pytest.mark.parametrize("case", list(SERVE_CASES))
+def test_serve_policy_local_over_each_protocol(case, policy, tmp_path):
+    """``serve-policy --policy local`` (a real subprocess on loopback): a client of each
+    protocol gets the shipped policy's own first action for a real tabletop observation."""
+    extra, protocol, atol = SERVE_CASES[case]
+    pytest.importorskip("zmq" if protocol == "gr00t" else "websockets", reason="remote extra missing")
+    from serving import serve_policy_subprocess
+    from signvla.rollout.episode import sim_config_for
+
+    env = make_env("object", 7, sim_config_for(policy.metadata))
+    try:
+        obs = env.reset(0)
+    finally:
+        env.close()
+    instruction = env.task.instruction
+    direct = policy.infer(obs, instruction)
+    proc, port = serve_policy_subprocess(tmp_path, protocol, "--policy", "local", *extra)
+    try:
+        client = make_policy(f"{protocol}://127.0.0.1:{port}?timeout=30"
+                             + ("&variant=oft" if case == "oft" else ""))
+        remote = client.infer(obs, instruction)
+        getattr(client, "close", lambda: None)()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+    assert remote.shape[1] == 7 and np.isfinite(remote).all()
+    np.testing.assert_allclose(remote[0], direct[0], atol=atol)
+
+
+def test_plain_openvla_refuses_the_wrist_reading_policy_before_serving(capsys):
+    from signvla import cli
+
+    rc = cli.main(["serve-policy", "--json", "--protocol", "openvla", "--policy", "local",
+                   "--port", "0", "--duration-s", "1"])
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rc != 0 and out["ok"] is False
+    assert "wrist camera" in out["error"] and "--openvla-variant oft" in out["error"]
