@@ -251,11 +251,12 @@ def policy_label(name: str, meta, task_id: int) -> tuple[str, str]:
     extra = meta.extra if isinstance(meta.extra, dict) else {}
     head = extra.get("shipped")
     if head:
-        per = head["measured"]["per_task"]
-        here = (f"; {per[task_id]}/{head['measured']['episodes'] // len(per)} on this task"
-                if task_id < len(per) else "")
-        return (f"{name} (learned VLA, cameras only, trained in this tabletop{here})",
-                str(extra.get("description")))
+        m = head["measured"]
+        per = m["per_task"]
+        here = (f"{per[task_id]}/{m['episodes'] // len(per)} this task, " if task_id < len(per)
+                else "")
+        return (f"{name}: learned VLA, cameras only, tabletop-trained ({here}"
+                f"{m['success_rate']:.0%} suite)", str(extra.get("description")))
     if name == "scripted":
         return name, "scripted expert (reads the simulator's object poses; sees no camera)"
     return name, str(extra.get("description") or name)
