@@ -42,8 +42,8 @@ def check_policy_name(name: str) -> None:
 
 def policy_suites(name: str) -> tuple[str, ...] | None:
     """The suites a policy is known to act in, or None where any suite may be asked of it
-    (the scripted expert, remote servers, ``local:PATH`` checkpoints without a header). The
-    shipped local VLA reads its header (a small JSON file; no weights are loaded)."""
+    (the scripted expert, remote servers, ``local:PATH`` checkpoints: their user picks). The
+    shipped ``local`` reads its header (a small JSON file; no weights are loaded)."""
     if name != "local":
         return None
     from signvla.policy.local_vla.embedded import embedded_path, shipped_header
