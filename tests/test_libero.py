@@ -360,6 +360,32 @@ def test_observation_images_survive_other_renderers(goal_env):
 
 @needs_libero
 @pytest.mark.sim
+def test_libero_reset_in_one_thread_steps_with_cameras_in_another(goal_env):
+    """LIBERO's own renderer and ours, built and reset on one thread, stepped on another (a
+    server's control loop): no EGL_BAD_ACCESS, and real pictures."""
+    import threading
+
+    goal_env.reset(0)
+    out: dict = {}
+
+    def control() -> None:
+        try:
+            out["obs"] = goal_env.step(NOOP)[0]
+            out["view"] = goal_env.render(("agentview",), 96)
+        except Exception as exc:
+            out["error"] = repr(exc)
+
+    t = threading.Thread(target=control)
+    t.start()
+    t.join(120)
+    assert "error" not in out, out.get("error")
+    assert out["obs"]["agentview_image"].std() > 10
+    assert out["view"]["agentview_image"].shape == (96, 96, 3)
+    assert goal_env.step(NOOP)[0]["agentview_image"].std() > 10  # and here again
+
+
+@needs_libero
+@pytest.mark.sim
 def test_fast_render_quality_same_orientation_cameras_and_state(goal_env):
     """``render_quality="fast"`` (our renderer, no LIBERO off-screen context) gives the same
     keys, sizes, orientation and simulator state as LIBERO's own renderer; only shading differs

@@ -131,3 +131,29 @@ def test_plain_openvla_refuses_the_wrist_reading_policy_before_serving(capsys):
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rc != 0 and out["ok"] is False
     assert "wrist camera" in out["error"] and "--openvla-variant oft" in out["error"]
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_serve_runs_the_shipped_policy_on_its_control_thread():
+    """``signvla serve --policy local``: the runtime is built on one thread and the robot is
+    stepped on its control thread with the policy's cameras (this failed with EGL_BAD_ACCESS
+    before renders released their GL context)."""
+    import time
+
+    pytest.importorskip("mediapipe", reason="the sign side needs mediapipe (extra 'vision')")
+    from signvla.app.web import ServeConfig
+    from signvla.app.web.state import WebApp
+
+    app = WebApp(ServeConfig(port=0, policy="local", task=5, view_fps=1.0, view_size=96))
+    app.load()
+    try:
+        assert app.load_error is None, app.load_error
+        end = time.monotonic() + 120
+        while app.runtime.controller.index < 20 or app.runtime.latest_view is None:
+            assert time.monotonic() < end, app.robot_state()
+            assert app.runtime._control_thread.is_alive(), "the control thread died"
+            time.sleep(0.2)
+        assert app.robot_state()["faults"] == 0
+    finally:
+        app.close()

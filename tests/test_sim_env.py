@@ -355,3 +355,32 @@ def test_cli_eval_prints_table_iii(capsys):
     assert res["suites"][0]["successes"] == 1 and res["suites"][0]["max_steps"] == 300
     assert "| goal | 1/1 | 100.0% |" in captured.err
     assert "| 9 | move the ball to the right | 1/1 | 100.0% |" in captured.err
+
+
+def test_an_env_reset_in_one_thread_renders_in_another():
+    """A server builds and resets its environment on a loader thread and steps it on its
+    control thread; an EGL context left current on the first made every render of the second
+    fail with EGL_BAD_ACCESS (the web app with an image policy). Renders release it."""
+    import threading
+
+    env = TabletopEnv("object", 5, SimConfig(image_size=64, cameras=("agentview",)))
+    try:
+        env.reset(0)  # renders here
+        out: dict = {}
+
+        def control() -> None:
+            try:
+                out["obs"] = env.step(NOOP_ACTION)[0]
+                out["view"] = env.render(("agentview",), 96)
+            except Exception as exc:  # the failure this test is about
+                out["error"] = repr(exc)
+
+        t = threading.Thread(target=control)
+        t.start()
+        t.join(120)
+        assert "error" not in out, out.get("error")
+        assert out["obs"]["agentview_image"].shape == (64, 64, 3)
+        assert out["view"]["agentview_image"].shape == (96, 96, 3)
+        assert env.render(("agentview",))["agentview_image"].std() > 5  # and here again
+    finally:
+        env.close()

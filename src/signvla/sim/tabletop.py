@@ -30,6 +30,7 @@ from signvla._optional import require
 from signvla.errors import InputError, SignVLAError
 from signvla.policy.orientation import from_upright, to_policy, to_upright
 from signvla.sim.base import CAMERAS, CONTROL_HZ, RENDER_QUALITIES, TaskSpec
+from signvla.sim.gl import release_gl_context
 from signvla.sim.init_states import load_init_states
 from signvla.sim.objects import ObjectSpec, get_object, object_key
 from signvla.sim.predicates import goal_met
@@ -339,6 +340,7 @@ class TabletopEnv:
             renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = (
                 self.config.render_quality == "full")
             out[IMAGE_KEYS[cam]] = from_upright(renderer.render())
+        release_gl_context()  # another thread (a server's control loop) may render next
         return out
 
     def __enter__(self) -> TabletopEnv:

@@ -34,6 +34,7 @@ from signvla._optional import require
 from signvla.errors import InputError, SignVLAError
 from signvla.policy.orientation import from_upright
 from signvla.sim.base import CAMERAS, CONTROL_HZ, MAX_STEPS, RENDER_QUALITIES, TaskSpec
+from signvla.sim.gl import release_gl_context
 from signvla.sim.libero import compat
 from signvla.sim.libero.compat import FIX, import_libero, quiet
 
@@ -224,6 +225,7 @@ class LiberoEnv:
                 f"{type(exc).__name__}: {exc}. Check the LIBERO install (packages, asset link, "
                 f"shims) with ./run doctor") from exc
         self._env.seed(0)
+        release_gl_context()  # robosuite made its renderer's context current here, in this thread
         if init_states is None:
             init_states = load_init_states(suite, int(task_id))
         elif not hasattr(init_states, "seed_of"):  # a lazy sequence of sampled layouts stays one
@@ -331,6 +333,8 @@ class LiberoEnv:
             obs.update(self._geometry_now())
         if self.config.render_quality == "fast" and self.config.active_cameras:
             obs.update(self.render(self.config.active_cameras))
+        else:
+            release_gl_context()  # LIBERO's own renderer drew the images; free it for any thread
         self._last_obs = obs
         return obs
 
@@ -380,6 +384,7 @@ class LiberoEnv:
                 renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
                 renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
             out[f"{cam}_image"] = from_upright(renderer.render())
+        release_gl_context()  # another thread (a server's control loop) may render next
         return out
 
     def _libero_context(self) -> None:
@@ -392,7 +397,7 @@ class LiberoEnv:
         ctx = getattr(sim, "_render_context_offscreen", None)
         gl = getattr(ctx, "gl_ctx", None)
         if gl is not None:
-            gl.make_current()
+            gl.make_current()  # (released again after LIBERO rendered: see _observation)
 
     # -- privileged state (tests, scripted experts, recording) -------------------------------
     @property
