@@ -21,6 +21,23 @@ MAX_STEPS = {"libero_spatial": 220, "libero_object": 280, "libero_goal": 300, "l
              "libero_90": 400, "spatial": 220, "object": 280, "goal": 300}
 
 
+
+def check_camera_config(cfg: Any) -> None:
+    """The checks both simulators' configs share (``SimConfig``, ``LiberoConfig``): image size,
+    camera names, control rate, render quality (None: the simulator's default); each error
+    names the config, the field and the bad value."""
+    name = type(cfg).__name__
+    if not 16 <= int(cfg.image_size) <= 1024:
+        raise ValueError(f"{name}.image_size must be in 16..1024, got {cfg.image_size!r}")
+    bad = [c for c in cfg.cameras if c not in CAMERAS]
+    if bad:
+        raise ValueError(f"unknown camera(s) {bad}; choose from: {', '.join(CAMERAS)}")
+    if cfg.control_freq <= 0:
+        raise ValueError(f"{name}.control_freq must be positive, got {cfg.control_freq!r}")
+    if cfg.render_quality is not None and cfg.render_quality not in RENDER_QUALITIES:
+        raise ValueError(f"unknown render_quality {cfg.render_quality!r}; choose one of: "
+                         f"{', '.join(RENDER_QUALITIES)}")
+
 @dataclass(frozen=True)
 class TaskSpec:
     """One task of a suite."""

@@ -29,7 +29,7 @@ import numpy as np
 from signvla._optional import require
 from signvla.errors import InputError, SignVLAError
 from signvla.policy.orientation import from_upright, to_policy, to_upright
-from signvla.sim.base import CAMERAS, CONTROL_HZ, RENDER_QUALITIES, TaskSpec
+from signvla.sim.base import CAMERAS, CONTROL_HZ, TaskSpec, check_camera_config
 from signvla.sim.gl import release_gl_context
 from signvla.sim.init_states import load_init_states
 from signvla.sim.objects import ObjectSpec, get_object, object_key
@@ -63,16 +63,7 @@ class SimConfig:
     render_quality: str | None = None
 
     def __post_init__(self) -> None:
-        if self.render_quality is not None and self.render_quality not in RENDER_QUALITIES:
-            raise ValueError(f"unknown render_quality {self.render_quality!r}; choose one of: "
-                             f"{', '.join(RENDER_QUALITIES)}")
-        if not 16 <= int(self.image_size) <= 1024:
-            raise ValueError(f"SimConfig.image_size must be in 16..1024, got {self.image_size!r}")
-        bad = [c for c in self.cameras if c not in CAMERAS]
-        if bad:
-            raise ValueError(f"unknown camera(s) {bad}; choose from: {', '.join(CAMERAS)}")
-        if self.control_freq <= 0:
-            raise ValueError(f"SimConfig.control_freq must be positive, got {self.control_freq!r}")
+        check_camera_config(self)
 
 
 def _import_robosuite_quietly():

@@ -33,7 +33,7 @@ import numpy as np
 from signvla._optional import require
 from signvla.errors import InputError, SignVLAError
 from signvla.policy.orientation import from_upright
-from signvla.sim.base import CAMERAS, CONTROL_HZ, MAX_STEPS, RENDER_QUALITIES, TaskSpec
+from signvla.sim.base import CAMERAS, CONTROL_HZ, MAX_STEPS, TaskSpec, check_camera_config
 from signvla.sim.gl import release_gl_context
 from signvla.sim.libero import compat
 from signvla.sim.libero.compat import FIX, import_libero, quiet
@@ -60,16 +60,9 @@ class LiberoConfig:
     render_quality: str = "full"
 
     def __post_init__(self) -> None:
-        if not 16 <= int(self.image_size) <= 1024:
-            raise ValueError(f"LiberoConfig.image_size must be in 16..1024, got {self.image_size!r}")
-        bad = [c for c in self.cameras if c not in CAMERAS]
-        if bad:
-            raise ValueError(f"unknown camera(s) {bad}; choose from: {', '.join(CAMERAS)}")
-        if self.control_freq <= 0:
-            raise ValueError(f"LiberoConfig.control_freq must be positive, got {self.control_freq!r}")
-        if self.render_quality not in RENDER_QUALITIES:
-            raise ValueError(f"unknown render_quality {self.render_quality!r}; choose one of: "
-                             f"{', '.join(RENDER_QUALITIES)}")
+        if self.render_quality is None:
+            raise ValueError("LiberoConfig.render_quality must be 'fast' or 'full', got None")
+        check_camera_config(self)
 
     @property
     def active_cameras(self) -> tuple[str, ...]:
