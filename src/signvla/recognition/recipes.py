@@ -96,6 +96,15 @@ class EmbeddedRecipe:
         return replace(self, signers=3, epochs=1)
 
 
+def _rendered_set(out: Path, vocab: str, signers: int, seed: int, workers: int) -> list[dict[str, Any]]:
+    """The steps that render a population of synthetic signers as video (``seed`` picks the
+    population) and read it back with the real MediaPipe Hands into ``out/mediapipe``."""
+    return [_run_command(["synth", "--out", str(out), "--vocab", vocab, "--signers", str(signers),
+                          "--seed", str(seed), "--video"]),
+            _run_command(["extract", "--dataset", str(out), "--out", str(out / "mediapipe"),
+                          "--workers", str(workers)])]
+
+
 def _run_command(argv: list[str]) -> dict[str, Any]:
     """Run ``signvla ARGV`` in this process (its own argument parser, so exactly the command a
     user would type) and stop the recipe when it reports a failure."""
@@ -146,10 +155,7 @@ def run_embedded(recipe: EmbeddedRecipe, work: str | Path, out: str | Path | Non
     if recipe.mix_signers:
         # rendered clips of another population, run through the real MediaPipe Hands
         mix = work / f"render-train-{vocab}"
-        steps.append(_run_command(["synth", "--out", str(mix), "--vocab", vocab, "--signers",
-                                   str(recipe.mix_signers), "--seed", "2", "--video"]))
-        steps.append(_run_command(["extract", "--dataset", str(mix), "--out",
-                                   str(mix / "mediapipe"), "--workers", str(recipe.workers)]))
+        steps += _rendered_set(mix, vocab, recipe.mix_signers, 2, recipe.workers)
         extra = [str(mix)]
     # 2. train (resumes after a kill; a finished run is not retrained)
     train = ["train", "--data", str(data), *extra, "--out", str(ckpt), "--vocab", vocab,
@@ -163,10 +169,7 @@ def run_embedded(recipe: EmbeddedRecipe, work: str | Path, out: str | Path | Non
     # 3. transfer check: unseen signers (seed 1), rendered, landmarks from the real MediaPipe
     if recipe.check_signers:
         check = work / f"render-check-{vocab}"
-        steps.append(_run_command(["synth", "--out", str(check), "--vocab", vocab, "--signers",
-                                   str(recipe.check_signers), "--seed", "1", "--video"]))
-        steps.append(_run_command(["extract", "--dataset", str(check), "--out",
-                                   str(check / "mediapipe"), "--workers", str(recipe.workers)]))
+        steps += _rendered_set(check, vocab, recipe.check_signers, 1, recipe.workers)
         steps.append(_run_command(["evaluate", "--data", str(check), "--split", "all",
                                    "--checkpoint", str(ckpt), "--report",
                                    str(work / f"report-render-{vocab}")]))
