@@ -403,6 +403,55 @@ def test_npy_flat_one_hand_frames_and_mirroring(tmp_path):
     np.testing.assert_allclose(seq.landmarks[0, 1, 0, 0], 0.8, atol=1e-6)
 
 
+def _write_ranged_corpus(root: Path, takes: int) -> None:
+    """The tutorial collectors' numbering: each signer's takes of a gloss from a start index."""
+    rng = np.random.default_rng(1)
+    for gloss in ("hello", "thanks"):
+        for s in range(takes):
+            for t in range(6):
+                v = np.zeros(126)
+                hand = np.zeros((21, 3))
+                hand[:, 0] = np.linspace(0.4, 0.5, 21)
+                hand[:, 1] = np.linspace(0.6, 0.4, 21)
+                v[-63:] = (hand + rng.normal(0, 0.003, (21, 3))).reshape(-1)
+                f = root / gloss / str(s) / f"{t}.npy"
+                f.parent.mkdir(parents=True, exist_ok=True)
+                np.save(f, v)
+
+
+def test_npy_signer_ranges_make_signer_disjoint_splits(tmp_path):
+    from signvla.data.adapters.common import parse_signer_ranges
+
+    _write_ranged_corpus(tmp_path / "MP_Data", takes=14)  # 0..11 named, 12..13 unknown
+    ranges = parse_signer_ranges("ann:0-3,bo:4-7,cy:8-11")
+    rep = convert("npy", tmp_path / "MP_Data", tmp_path / "ds",
+                  AdapterConfig(vocabulary="all", signer_ranges=ranges))
+    assert rep["samples"] == 24 and rep["outside_signer_ranges"] == 4
+    assert rep["signers"] == 3 and rep["signer_disjoint"] is True
+    ds = SignDataset.open(tmp_path / "ds")
+    by_signer: dict[str, set[str]] = {}
+    for smp in ds.samples:
+        by_signer.setdefault(smp.participant, set()).add(smp.split)
+        number = int(Path(smp.landmarks).stem)
+        assert smp.participant == ("ann" if number < 4 else "bo" if number < 8 else "cy")
+    assert sorted(by_signer) == ["ann", "bo", "cy"]
+    assert all(len(sp) == 1 for sp in by_signer.values())  # each signer in one split only
+    assert {sp for sps in by_signer.values() for sp in sps} == {"train", "val", "test"}
+
+
+@pytest.mark.parametrize("text, match", [
+    ("ann:0-3,bo:2-7", "overlap"),
+    ("ann:5-3", "FIRST <= LAST"),
+    ("ann=0-3", "bad signer range 'ann=0-3'"),
+    (",", "no signer ranges"),
+])
+def test_bad_signer_ranges_are_named(text, match):
+    from signvla.data.adapters.common import parse_signer_ranges
+
+    with pytest.raises(InputError, match=match):
+        parse_signer_ranges(text)
+
+
 def test_npy_bad_layout_is_named(tmp_path):
     f = tmp_path / "r" / "hello" / "0" / "0.npy"
     f.parent.mkdir(parents=True)

@@ -37,6 +37,21 @@ def test_goals_map_to_primitives_or_to_none():
         assert plan_for_goal(goal, objs) is None, goal
 
 
+@needs_libero
+def test_task_positions_name_the_object_and_its_goal():
+    """The auxiliary targets of real-LIBERO demos: the plan's first object and its target, read
+    from privileged keys; None for a task with no plan or an observation without the keys."""
+    from signvla.sim.libero.expert import covered, task_positions
+
+    obs = {"butter_1_pos": np.array([0.1, 0.2, 0.3]), "basket_1_pos": np.array([-0.1, 0.0, 0.05])}
+    got = task_positions("libero_object", 6, obs)  # pick up the butter and place it in the basket
+    assert got is not None and got.dtype == np.float32
+    np.testing.assert_allclose(got, [0.1, 0.2, 0.3, -0.1, 0.0, 0.05], rtol=1e-6)
+    assert task_positions("libero_object", 6, {"butter_1_pos": np.zeros(3)}) is None
+    uncovered = next(t for t in range(10) if not covered("libero_goal", t))
+    assert task_positions("libero_goal", uncovered, obs) is None
+
+
 def test_libero_observations_are_told_apart_from_tabletop_ones():
     from signvla.sim.libero.expert import is_libero_observation
 
@@ -168,6 +183,11 @@ def test_collected_libero_demo_reads_back(tmp_path):
     for f in ep.frames.values():
         assert f.shape == (n, 64, 64, 3) and f.dtype == np.uint8 and f.std() > 5
     assert ep.extra["suite"] == "libero_object" and ep.extra["init_state"] == 50
+    # the auxiliary targets (the butter, the basket) are recorded, as for the tabletop's demos
+    assert ep.env_state is not None and ep.env_state.shape == (n, 6)
+    start_gap = np.linalg.norm(ep.env_state[0, :2] - ep.env_state[0, 3:5])
+    end_gap = np.linalg.norm(ep.env_state[-1, :2] - ep.env_state[-1, 3:5])
+    assert start_gap > 0.05 and end_gap < 0.06, (start_gap, end_gap)  # it ends in the basket
     again = collect(CollectConfig(suites=("libero_object",), out=str(out), episodes=1, first=50,
                                   tasks=(6,), image_size=64))
     assert again.recorded == 0 and again.skipped_existing == 1  # resumes

@@ -43,6 +43,10 @@ def add_dataset_args(p: argparse.ArgumentParser) -> None:
                    help="npy: frames per clip in a flat GLOSS/FRAME.npy folder (default 16)")
     p.add_argument("--keep-implausible", action="store_true",
                    help="npy: keep sequences that are not MediaPipe output (augmented copies)")
+    p.add_argument("--signer-ranges", metavar="NAME:FIRST-LAST,...",
+                   help="npy: the sequence numbers each signer recorded (e.g. "
+                        "alex:0-29,danial:30-59); makes the splits signer-disjoint and leaves "
+                        "out sequences outside every range")
     p.add_argument("--signer-pattern",
                    help="folder: regex with a (?P<signer>...) group matched at the file name start")
 
@@ -62,6 +66,12 @@ def cmd_dataset(args: argparse.Namespace) -> dict:
     kw = {}
     if args.signer_pattern:
         kw["signer_pattern"] = args.signer_pattern
+    if args.signer_ranges is not None:
+        if args.kind != "npy":
+            raise InputError(f"--signer-ranges applies to the npy layout, not {args.kind!r}")
+        from signvla.data.adapters.common import parse_signer_ranges
+
+        kw["signer_ranges"] = parse_signer_ranges(args.signer_ranges)
     try:
         config = AdapterConfig(
             vocabulary=args.vocab, gloss_map=load_gloss_map(args.gloss_map),

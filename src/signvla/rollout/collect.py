@@ -35,9 +35,9 @@ from signvla.rollout.episode import run_episode
 from signvla.rollout.policies import check_policy_name, make_policy
 from signvla.rollout.workers import PoolSpec, run_jobs
 from signvla.sim.base import NUM_WAIT_STEPS, RENDER_QUALITIES
-from signvla.sim.envs import suite_tasks
+from signvla.sim.envs import suite_tasks, task_positions
 from signvla.sim.suites import SUITES, max_steps
-from signvla.sim.tabletop import SimConfig, rotate_180, task_positions
+from signvla.sim.tabletop import SimConfig, rotate_180
 
 
 @dataclass(frozen=True)

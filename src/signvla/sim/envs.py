@@ -29,6 +29,20 @@ def suite_tasks(suite: str) -> list[TaskSpec]:
     return get_suite(suite)
 
 
+def task_positions(env: Any, obs: dict) -> Any:
+    """The task's object and goal positions, (6,) float32, for either simulator (auxiliary
+    targets recorded with demos), or None where the environment cannot tell."""
+    task = getattr(env, "task", None)
+    suite = getattr(task, "suite", "")
+    if isinstance(suite, str) and suite.startswith("libero_"):
+        from signvla.sim.libero.expert import task_positions as libero_positions
+
+        return libero_positions(suite, int(task.task_id), obs)
+    from signvla.sim.tabletop import task_positions as tabletop_positions
+
+    return tabletop_positions(env, obs)
+
+
 def suite_names() -> tuple[str, ...]:
     """Every suite name a command takes: the project's tabletop suites, then real LIBERO's
     (listed whether or not LIBERO is installed: building one says how to install it)."""

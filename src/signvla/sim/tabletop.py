@@ -344,8 +344,8 @@ class TabletopEnv:
 def task_positions(env, obs: dict) -> np.ndarray | None:
     """World positions of the task's object and of where it must go, (6,): LeRobot's
     ``observation.environment_state`` of our demos (auxiliary targets for learned policies; a
-    policy never gets them at run time). None where the environment cannot tell (real LIBERO,
-    or an observation without privileged keys)."""
+    policy never gets them at run time). None where the environment cannot tell (an observation
+    without privileged keys); :func:`signvla.sim.envs.task_positions` also serves real LIBERO."""
     from signvla.sim.suites import DIRECTIONS, MOVE_DISTANCE
 
     sim_task = getattr(env, "sim_task", None)

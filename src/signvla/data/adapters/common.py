@@ -46,6 +46,9 @@ class AdapterConfig:
     hand: str = "right"  # npy adapter: which hand a 63-value one-hand vector is
     clip_frames: int = 16  # npy adapter: frames per clip of a flat GLOSS/FRAME.npy folder
     keep_implausible: bool = False  # npy adapter: keep sequences that are not MediaPipe output
+    signer_ranges: tuple[tuple[str, int, int], ...] = ()  # npy adapter: (signer, first, last)
+    #   sequence numbers each signer recorded (tutorial collectors number every signer's takes
+    #   from a start index); sequences outside every range are left out: their signer is unknown
 
     def __post_init__(self) -> None:
         if self.splits not in SPLIT_MODES:
@@ -64,6 +67,10 @@ class AdapterConfig:
             raise ValueError(f"clip_frames must be >= 1, got {self.clip_frames}")
         if not self.fps > 0:
             raise ValueError(f"fps must be positive, got {self.fps}")
+        for r in self.signer_ranges:
+            if len(r) != 3 or not str(r[0]) or int(r[1]) < 0 or int(r[2]) < int(r[1]):
+                raise ValueError(f"bad signer range {r!r}: expected (signer, first, last) with "
+                                 "0 <= first <= last")
         try:
             re.compile(self.signer_pattern)
         except re.error as exc:
@@ -206,6 +213,33 @@ def _disjoint(samples: Iterable[Sample]) -> bool:
     return not shared
 
 
+def parse_signer_ranges(text: str) -> tuple[tuple[str, int, int], ...]:
+    """``"alex:0-29,danial:30-59"`` -> ``(("alex", 0, 29), ("danial", 30, 59))`` (InputError
+    naming the bad part otherwise; ranges must not overlap)."""
+    out: list[tuple[str, int, int]] = []
+    for part in (p.strip() for p in text.split(",") if p.strip()):
+        m = re.fullmatch(r"([^:\s]+):(\d+)-(\d+)", part)
+        if not m or int(m.group(2)) > int(m.group(3)):
+            raise InputError(f"bad signer range {part!r}; expected NAME:FIRST-LAST with FIRST <= "
+                             "LAST, e.g. alex:0-29,danial:30-59")
+        out.append((m.group(1), int(m.group(2)), int(m.group(3))))
+    if not out:
+        raise InputError(f"no signer ranges in {text!r}; expected NAME:FIRST-LAST,...")
+    spans = sorted(out, key=lambda r: r[1])
+    for a, b in zip(spans, spans[1:]):
+        if b[1] <= a[2]:
+            raise InputError(f"signer ranges {a[0]}:{a[1]}-{a[2]} and {b[0]}:{b[1]}-{b[2]} overlap")
+    return tuple(out)
+
+
+def signer_of(ranges: tuple[tuple[str, int, int], ...], number: int) -> str | None:
+    """The signer whose range holds sequence ``number``, or None."""
+    for name, first, last in ranges:
+        if first <= number <= last:
+            return name
+    return None
+
+
 def finish(kind: str, root: Path, out: Path, samples: list[Sample], mapper: GlossMapper,
            config: AdapterConfig, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Apply splits, write splits.csv, and report."""
@@ -224,4 +258,5 @@ def finish(kind: str, root: Path, out: Path, samples: list[Sample], mapper: Glos
 
 
 __all__ = ["AdapterConfig", "GlossMapper", "LINK_MODES", "SPLIT_MODES", "finish",
-           "load_gloss_map", "make_splits", "normalize_gloss", "place_video"]
+           "load_gloss_map", "make_splits", "normalize_gloss", "parse_signer_ranges",
+           "place_video", "signer_of"]

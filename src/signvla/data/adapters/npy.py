@@ -25,7 +25,10 @@ corner, where jitter added to an absent hand's zeros puts it) marks a sequence a
 the same layout, and are skipped (counted in the report) unless ``keep_implausible``.
 
 No signer ids are stored in this layout: each sequence (each clip of a flat folder) is its
-own group, and the report says ``signer_disjoint: false``.
+own group, and the report says ``signer_disjoint: false``. Where the collector numbered each
+signer's takes from a start index (``## Alex - 0``, ``## Danial - 30`` in the tutorial
+scripts), ``signer_ranges`` names them (``--signer-ranges alex:0-29,danial:30-59``): the
+splits are then signer-disjoint, and sequences outside every range are left out (counted).
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from signvla.data.adapters.common import AdapterConfig, GlossMapper, finish
+from signvla.data.adapters.common import AdapterConfig, GlossMapper, finish, signer_of
 from signvla.data.dataset import Sample
 from signvla.errors import InputError
 from signvla.landmarks.convention import canonicalize
@@ -154,6 +157,7 @@ def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:
     failures: list[dict] = []
     implausible: dict[str, int] = {}
     layouts: dict[str, int] = {}
+    outside = 0  # sequences no signer range holds (left out)
     for d in gloss_dirs:
         gloss = mapper(d.name)
         if gloss is None:
@@ -162,10 +166,16 @@ def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:
         for name, files in clips:
             if not files:
                 continue
+            group = f"{d.name}/{name}"
+            if config.signer_ranges:
+                signer = signer_of(config.signer_ranges, int(name)) if name.isdigit() else None
+                if signer is None:
+                    outside += 1
+                    continue
+                group = signer
             if not mapper.admit(gloss):
                 break
             rel = Path("landmarks") / d.name / f"{name}.npz"
-            group = f"{d.name}/{name}"
             try:
                 seq, bad = read_npy_clip(files, hand, config.mirrored, config.fps,
                                          {"gloss": gloss, "participant": group,
@@ -186,8 +196,12 @@ def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:
                  {"layouts": layouts, "failed": len(failures), "failures": failures[:20],
                   "skipped_implausible": len(implausible),
                   "implausible_examples": dict(list(implausible.items())[:10]),
-                  "mirrored": config.mirrored, "hand": hand})
-    rep["signer_disjoint"] = False  # the layout stores no signer ids
+                  "mirrored": config.mirrored, "hand": hand,
+                  **({"outside_signer_ranges": outside,
+                      "signer_ranges": [list(r) for r in config.signer_ranges]}
+                     if config.signer_ranges else {})})
+    # the layout stores no signer ids: only named ranges make the splits signer-disjoint
+    rep["signer_disjoint"] = bool(config.signer_ranges) and rep["signer_disjoint"]
     return rep
 
 

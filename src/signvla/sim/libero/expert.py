@@ -154,6 +154,23 @@ def find_plan(obs: Observation, instruction: str) -> Plan:
                       "in this scene")
 
 
+def task_positions(suite: str, task_id: int, obs: Observation) -> np.ndarray | None:
+    """World positions of the task's first object and of where it must go, (6,): the
+    ``observation.environment_state`` of real-LIBERO demos, as :func:`signvla.sim.tabletop.task_positions`
+    gives for the tabletop (auxiliary targets for learned policies; never a policy input).
+    None where the expert has no plan for the task or ``obs`` lacks the privileged keys."""
+    steps = task_plan(suite, task_id).steps
+    if not steps or steps[0].kind not in ("in", "on"):
+        return None
+    step = steps[0]
+    try:
+        here = np.asarray(obs[f"{step.object}_pos"], dtype=np.float64)
+        there = np.asarray(obs[f"{step.target}_pos"], dtype=np.float64)
+    except KeyError:
+        return None
+    return np.concatenate([here[:3], there[:3]]).astype(np.float32)
+
+
 def is_libero_observation(obs: Observation) -> bool:
     """LIBERO's observations carry ``object-state`` and ``<name>_<n>_to_robot0_eef_pos``."""
     return "object-state" in obs or any(k.endswith("_to_robot0_eef_pos") for k in obs)
