@@ -7,6 +7,10 @@ docs/datasets.md, "Real public landmark data") into ``$SIGNVLA_REAL_DATA`` (defa
     asl_tester/   MP_Data of github:Adarsha16/ASL_tester   (per-frame .npy, 170 values)
     gislr/        github:jojangandha-saha/asl_signs_isl    (GISLR parquet + train_new_csv.csv)
     aslai/        github:borisgraudt/asl-ai's data/raw_gestures (63-value frames, A-Z)
+    traduttore/   LETTER_Data and MP_Data of github:traduttore/traduttore-model (126 / 258 values)
+    fowl/         MP_Data of github:FowlDeadPool/sign-sentence-net (1662 values)
+
+``scripts/real_data.sh`` brings all of them in at their pinned commits.
 
 Each test skips, saying which folder is missing, where the data is absent (the default CI
 machine has none of it).
@@ -72,3 +76,28 @@ def test_aslai_fingerspelling_frames(tmp_path):
     rec = load_recognizer("alphabet")
     reports = [check_clip(rec, FEATURES_V1.compute(ds.load(s))) for s in ds.samples]
     assert all(r.ok for r in reports)
+
+
+def test_traduttore_letters_by_named_signer(tmp_path):
+    """Its collectors numbered each signer's takes (alex 0-29, danial 30-59, cam 60-89): with
+    those ranges the splits are signer-disjoint, every letter is in every split (but Z and
+    the neutral class, which only alex and danial recorded), and the right hand (un-mirrored
+    Holistic) carries the letters."""
+    from signvla.data.adapters.common import parse_signer_ranges
+
+    root = need("traduttore") / "LETTER_Data"
+    rep = convert("npy", root, tmp_path / "ds", AdapterConfig(
+        vocabulary="alphabet+idle", gloss_map={"-": "IDLE"},
+        signer_ranges=parse_signer_ranges("alex:0-29,danial:30-59,cam:60-89")))
+    assert rep["signer_disjoint"] and rep["signers"] == 3 and rep["glosses"] == 27
+    assert rep["layouts"] == {"npy-mediapipe-vectors-hands": rep["samples"]}
+    ds = SignDataset.open(tmp_path / "ds")
+    splits = {sp: {s.participant for s in ds.split(sp)} for sp in ("train", "val", "test")}
+    assert all(len(v) == 1 for v in splits.values()) and len(set().union(*splits.values())) == 3
+    missing = {next(iter(splits[sp])): {"IDLE", "Z"} - {s.gloss for s in ds.split(sp)}
+               for sp in splits}
+    assert missing == {"alex": set(), "danial": set(), "cam": {"IDLE", "Z"}}  # 60 takes: no cam
+    for sp in splits:
+        assert len({s.gloss for s in ds.split(sp)}) >= 25
+    seq = ds.load(next(s for s in ds.samples if s.gloss == "B"))
+    assert seq.present[:, 1].mean() > 0.9  # the right hand

@@ -1,0 +1,65 @@
+#!/usr/bin/env bash
+# Bring the real public landmark data sets of docs/datasets.md into runs/real/ (git-ignored) at
+# their pinned commits and convert them into SignVLA data sets under runs/data/. Never commit
+# what this writes: the data belongs to its authors (licences in docs/datasets.md).
+#
+#   scripts/real_data.sh            # clone from GitHub (needs the network)
+#   MIRRORS=DIR scripts/real_data.sh   # or read bare mirrors DIR/OWNER+NAME/repo (no network)
+#
+# Each step is skipped when its output is there, so the script resumes.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+S=${SIGNVLA:-.venv/bin/signvla}
+REAL=${REAL:-runs/real} DATA=${DATA:-runs/data}  # override to write elsewhere
+mkdir -p "$REAL" "$DATA" "$REAL/src"
+
+# name  owner/repo  commit  paths (space-separated)  destination under runs/real
+SOURCES=(
+  "asl_tester|Adarsha16/ASL_tester|56cc5fbed4d9d1220deaa35799181278453e0818|MP_Data|asl_tester_raw"
+  "gislr|jojangandha-saha/asl_signs_isl|4f9782e7dd730752c0721df306f9c1726743e951|asl_dataset_new train_new_csv.csv|gislr"
+  "aslai|borisgraudt/asl-ai|fa1dcdb446182c17afd1bd915a70754a99fd02b3|data/raw_gestures|aslai"
+  "traduttore|traduttore/traduttore-model|c7c2f3eba11226a32bad547c4f89186afab676da|LETTER_Data MP_Data|traduttore"
+  "fowl|FowlDeadPool/sign-sentence-net|9248b79d5c14e45d2119c4e827e1e5e1b0e0dee9|MP_Data|fowl"
+)
+
+gitdir_of() {  # owner/repo commit -> a git dir holding that commit
+  local repo=$1 commit=$2 m="${MIRRORS:-}/${1/\//+}/repo"
+  if [[ -n "${MIRRORS:-}" && -d "$m" ]]; then echo "$m"; return; fi
+  local d="$REAL/src/${repo/\//+}.git"
+  if [[ ! -d "$d" ]]; then
+    git clone --bare --filter=blob:none "https://github.com/$repo.git" "$d" >&2
+  fi
+  echo "$d"
+}
+
+for row in "${SOURCES[@]}"; do
+  IFS='|' read -r name repo commit paths dest <<<"$row"
+  if [[ -e "$REAL/$dest/.done" ]]; then echo "have $name ($REAL/$dest)"; continue; fi
+  g=$(gitdir_of "$repo" "$commit")
+  mkdir -p "$REAL/$dest"
+  # shellcheck disable=SC2086
+  git --git-dir "$g" archive "$commit" $paths | tar -x -C "$REAL/$dest"
+  echo "$repo $commit" > "$REAL/$dest/.done"
+  echo "fetched $name: $repo@$commit -> $REAL/$dest"
+done
+[[ -d "$REAL/asl_tester" ]] || ln -s asl_tester_raw/MP_Data "$REAL/asl_tester"
+echo '{"-": "IDLE"}' > "$REAL/traduttore_map.json"
+
+convert() {  # out, then the dataset arguments
+  local out=$1; shift
+  if [[ -f "$DATA/$out/splits.csv" ]]; then echo "have $DATA/$out"; return; fi
+  "$S" dataset "$@" --out "$DATA/$out" -q
+  echo "converted $DATA/$out"
+}
+convert asl_tester npy "$REAL/asl_tester" --vocab all
+convert gislr gislr "$REAL/gislr/asl_dataset_new/kaggle/new_asl_signs" \
+  --csv "$(cd "$REAL" && pwd)/gislr/train_new_csv.csv" --vocab all
+convert aslai npy "$REAL/aslai/data/raw_gestures" --vocab alphabet --mirrored --clip-frames 16
+convert trad_letters npy "$REAL/traduttore/LETTER_Data" --vocab alphabet+idle \
+  --gloss-map "$REAL/traduttore_map.json"
+convert trad_letters_signers npy "$REAL/traduttore/LETTER_Data" --vocab alphabet+idle \
+  --gloss-map "$REAL/traduttore_map.json" --signer-ranges alex:0-29,danial:30-59,cam:60-89
+convert trad_mpletters npy "$REAL/traduttore/MP_Data" --vocab alphabet
+convert trad_words npy "$REAL/traduttore/MP_Data" --vocab commands+idle \
+  --gloss-map "$REAL/traduttore_map.json"
+convert fowl npy "$REAL/fowl/MP_Data" --vocab commands+idle
