@@ -18,7 +18,10 @@ Paths:
                       frame after another on one thread
   pipelined           ``SignPipeline.run(frames, LOSSLESS)``: landmarks on their own thread,
                       overlapping the previous frame's features / model / buffer (file: a decode
-                      thread feeds the landmark thread)
+                      thread feeds the landmark thread); the interpreter's thread switch
+                      interval is 0.5 ms while it runs
+  pipelined GIL 5ms   the same with Python's default switch interval (5 ms), to show what the
+                      shorter one buys
 
 Latency per frame = the frame leaving the source -> its commit decision made (the buffer and the
 session have seen it). At full throughput it includes the time a frame waits in a queue; the
@@ -34,6 +37,7 @@ import json
 import platform
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -155,6 +159,7 @@ def main() -> None:
         "bare + decode": lambda: bare(True),
         "sequential": lambda: full(SEQUENTIAL, False),
         "pipelined": lambda: full(LOSSLESS, False),
+        "pipelined GIL 5ms": lambda: full(replace(LOSSLESS, gil_switch_ms=None), False),
         "sequential file": lambda: full(SEQUENTIAL, True),
         "pipelined file": lambda: full(LOSSLESS, True),
     }
@@ -235,7 +240,7 @@ def main() -> None:
     }
     print(f"{n} frames {w}x{h} (synthetic signer), checkpoint {args.checkpoint}, {rounds} "
           f"rounds + {paced_rounds} camera-paced")
-    print(f"{'path':<18}{'fps med':>8}{'(min-max)':>14}{'vs bare':>9}{'(min-max)':>16}"
+    print(f"{'path':<20}{'fps med':>8}{'(min-max)':>14}{'vs bare':>9}{'(min-max)':>16}"
           f"{'lat p50':>9}{'p95 ms':>8}{'dropped':>8}")
     for k, row in table.items():
         f = row["fps"]
@@ -243,7 +248,7 @@ def main() -> None:
         vs = f"{v['median']:+8.1f}%" if v else f"{'':>9}"
         vr = f"  ({v['min']:+.1f}..{v['max']:+.1f})" if v else f"{'':>16}"
         lat_ = row["latency_ms"]
-        print(f"{k:<18}{f['median']:>8.1f}{'(' + format(f['min'], '.1f') + '-' + format(f['max'], '.1f') + ')':>14}"
+        print(f"{k:<20}{f['median']:>8.1f}{'(' + format(f['min'], '.1f') + '-' + format(f['max'], '.1f') + ')':>14}"
               f"{vs}{vr:>16}{lat_.get('p50', float('nan')):>9.1f}{lat_.get('p95', float('nan')):>8.1f}"
               f"{row.get('dropped', ''):>8}")
     print("stages (sequential, file), mean ms: " + ", ".join(

@@ -54,6 +54,8 @@ def test_recipe_help_lists_the_recipes_without_heavy_imports():
     (["commands", "--init", "x.pt"], "--init applies to the signs recipe, not 'commands'"),
     (["alphabet", "--check-signers", "2"], "must be 0 or >= 3"),
     (["signs", "--epochs", "0"], "epochs must be a positive int, got 0"),
+    (["signs", "--no-real"], "--no-real applies to the commands and alphabet recipes"),
+    (["alphabet", "--real", "x", "--no-real"], "--real and --no-real exclude each other"),
 ])
 def test_bad_recipe_options_are_one_line_errors(argv, needle):
     r = _signvla("recipe", *argv, "--json", "--smoke", "--work", "unused")
@@ -61,6 +63,18 @@ def test_bad_recipe_options_are_one_line_errors(argv, needle):
     assert json.loads(r.stdout)["ok"] is False
     r = _signvla("recipe", "letters")
     assert r.returncode == 2 and "invalid choice: 'letters'" in r.stderr
+
+
+def test_a_recipe_whose_real_data_is_absent_says_how_to_bring_it_in(tmp_path):
+    work = tmp_path / "w"
+    r = _signvla("recipe", "alphabet", "--real", str(tmp_path / "nope"), "--work", str(work),
+                 "--json")
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert f"real data set {tmp_path / 'nope'} not found" in r.stderr
+    assert "scripts/real_data.sh" in r.stderr and "--no-real" in r.stderr
+    assert json.loads(r.stdout)["ok"] is False and not work.exists()  # nothing started
+    assert EmbeddedRecipe("alphabet").real and EmbeddedRecipe("alphabet").smoke().real == ()
+    assert EmbeddedRecipe("alphabet", real=()).real == ()
 
 
 def test_the_live_recipe_is_the_one_the_shipped_signs_checkpoint_records():
@@ -78,7 +92,7 @@ def test_the_live_recipe_is_the_one_the_shipped_signs_checkpoint_records():
                         RenderJob("L", "alphabet+idle", 14, 0, 40, 14))
 
 
-@pytest.mark.parametrize("name,mix", [("commands", 3), ("alphabet", 0)])
+@pytest.mark.parametrize("name,mix", [("commands", 0), ("alphabet", 0)])
 def test_the_isolated_recipes_are_the_ones_the_shipped_checkpoints_record(name, mix):
     from signvla.data.dataset import assign_signer_splits
     from signvla.recognition.train import get_preset
@@ -90,8 +104,16 @@ def test_the_isolated_recipes_are_the_ones_the_shipped_checkpoints_record(name, 
     split = list(assign_signer_splits([f"s{i:03d}" for i in range(r.signers)]).values())
     glosses = h["model"]["num_classes"]
     mixed = 1 if mix else 0  # the 3 rendered signers split 1/1/1
-    assert h["data"]["counts"] == {sp: glosses * (split.count(sp) + mixed)
-                                   for sp in ("train", "val", "test")}
+    synthetic = {sp: glosses * (split.count(sp) + mixed) for sp in ("train", "val", "test")}
+    # the data sets, in the recipe's order: synthetic, (rendered), then the real ones
+    paths = [Path(p).name for p in h["data"]["paths"]]
+    assert paths == [f"synth-{r.vocab}", *([f"render-train-{r.vocab}"] if mix else []),
+                     *(Path(d).name for d in r.real)]
+    assert h["data"]["synthetic"] == [True] * (1 + mixed) + [False] * len(r.real)
+    if r.real:  # the real clips come on top of the synthetic ones
+        assert all(h["data"]["counts"][sp] > n for sp, n in synthetic.items())
+    else:
+        assert h["data"]["counts"] == synthetic
 
 
 @pytest.mark.slow

@@ -46,7 +46,8 @@ def test_embedded_checkpoint_recognises_unseen_synthetic_signers(name, glosses):
     _need(name)
     synth = pytest.importorskip("signvla.data.synth", reason="synthetic signer not available")
     rec = load_recognizer(name, threads=1)
-    test_signers = rec.meta.get("data", {}).get("signers", {}).get("test") or []
+    test_signers = [s for s in rec.meta.get("data", {}).get("signers", {}).get("test") or []
+                    if s.startswith("synth-")]  # the synthetic ones (real data sets have others)
     if not test_signers:
         pytest.skip("checkpoint records no test signers")
     right = total = 0

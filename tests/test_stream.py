@@ -176,11 +176,43 @@ def test_pipeline_config_is_validated():
     from signvla.stream.pipelining import PipelineConfig
 
     for bad in ({"queue_size": 0}, {"queue_size": 1.5}, {"pipelined": "yes"},
-                {"drop_oldest": 1}, {"decode_thread": "auto"}):
+                {"drop_oldest": 1}, {"decode_thread": "auto"}, {"gil_switch_ms": 0},
+                {"gil_switch_ms": True}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             PipelineConfig(**bad)
     assert PipelineConfig.for_source(type("S", (), {"name": "webcam:0"})()).drop_oldest
     assert not PipelineConfig.for_source(type("S", (), {"name": "clip.mp4"})()).drop_oldest
+
+
+def test_switch_interval_is_held_while_pipelined_runs_iterate_and_restored(recognizer):
+    """Two overlapping runs (the web app's sessions): the shortest asked-for interval holds while
+    any runs; Python's own comes back when the last one ends, also after breaking out."""
+    import sys
+
+    from signvla.stream.pipelining import PipelineConfig
+
+    before = sys.getswitchinterval()
+    a = SignPipeline(_WalkExtractor(50), recognizer, StabilizerConfig(),
+                     stream=StreamConfig(min_frames=4))
+    b = SignPipeline(_WalkExtractor(50), recognizer, StabilizerConfig(),
+                     stream=StreamConfig(min_frames=4))
+    seen = []
+    with a.run(_frames(50), PipelineConfig(gil_switch_ms=2.0)) as ra:
+        for fa, _ in ra:
+            if fa.index == 3:
+                seen.append(sys.getswitchinterval())
+                with b.run(_frames(50), PipelineConfig(gil_switch_ms=0.5)) as rb:
+                    for fb, _ in rb:
+                        if fb.index == 2:
+                            seen.append(sys.getswitchinterval())
+                            break
+                seen.append(sys.getswitchinterval())
+    assert seen == pytest.approx([0.002, 0.0005, 0.002])
+    assert sys.getswitchinterval() == pytest.approx(before)
+    a.reset()
+    with a.run(_frames(10), PipelineConfig(pipelined=False)) as rs:  # sequential: untouched
+        for _ in rs:
+            assert sys.getswitchinterval() == pytest.approx(before)
 
 
 def test_a_crash_in_the_landmark_thread_is_raised_in_the_consumer(recognizer):

@@ -10,9 +10,11 @@ that made a shipped file, with its data sizes, seeds and hyper-parameters as def
 rebuild is one command and the recipe cannot rot unnoticed: ``--smoke`` runs every step of it
 at a few clips and one epoch (tests/test_recipes.py), and the full size is only a matter of
 time. Every step resumes when the command is run again (data sets, rendered streams and
-training all skip or continue what is already written). Everything trained here is on
-synthetic signing, not real ASL (docs/synthetic.md); docs/training.md says how long each
-recipe takes and what the shipped models measure.
+training all skip or continue what is already written). The synthetic signer (docs/synthetic.md)
+is the base of every recipe; the isolated-sign recipes also train on the converted real public
+data sets in :data:`REAL_DATA` (MIT-licensed, brought in by ``scripts/real_data.sh``; never
+committed; docs/datasets.md). docs/training.md says how long each recipe takes and what the
+shipped models measure, on synthetic and on held-out real signers.
 
 The isolated-sign recipes (``commands``, ``alphabet``) run the ordinary ``signvla synth``,
 ``extract``, ``train`` and ``evaluate`` commands, printed as they run so each step can be
@@ -39,6 +41,13 @@ RECIPES: dict[str, tuple[str, str]] = {
     "alphabet": ("alphabet+idle", "A-Z fingerspelling + IDLE, isolated clips"),
     "signs": ("signs+idle", "the live model of stream / demo / web app: command signs + A-Z + "
                             "IDLE on windows of continuous signing"),
+}
+#: recipe name -> the converted real data sets (``scripts/real_data.sh``) its shipped
+#: checkpoint was also trained on; every one MIT-licensed (docs/datasets.md), and none of their
+#: signers is in the real-signer evaluations of that model
+REAL_DATA: dict[str, tuple[str, ...]] = {
+    "commands": ("runs/data/trad_words", "runs/data/fowl"),
+    "alphabet": ("runs/data/trad_letters", "runs/data/trad_mpletters"),
 }
 #: default work folders (intermediate data sets, rendered streams, reports, resume files)
 DEFAULT_WORK = {"commands": "runs/embedded", "alphabet": "runs/embedded", "signs": "runs/live4"}
@@ -72,11 +81,15 @@ class EmbeddedRecipe:
     epochs: int | None = None  # maximum training epochs (None: the preset's, 30)
     threads: int = 1  # torch CPU threads (more thrash on a shared CPU; docs/training.md)
     workers: int = 1  # MediaPipe extraction processes
+    real: tuple[str, ...] | None = None  # converted real data sets added to training (None:
+    #   the shipped checkpoint's, REAL_DATA[name]; () trains on synthetic signing only)
 
     def __post_init__(self) -> None:
         if self.name not in ("commands", "alphabet"):
             raise InputError(f"unknown isolated-sign recipe {self.name!r}; choose one of: "
                              f"commands, alphabet")
+        if self.real is None:
+            object.__setattr__(self, "real", REAL_DATA[self.name])
         _positive("EmbeddedRecipe", epochs=self.epochs, workers=self.workers)
         _threads("EmbeddedRecipe", self.threads)
         for field_name in ("signers", "mix_signers", "check_signers"):
@@ -91,9 +104,19 @@ class EmbeddedRecipe:
         return RECIPES[self.name][0]
 
     def smoke(self) -> EmbeddedRecipe:
-        """The same steps at tiny sizes: 3 signers, one epoch (the rendered steps stay as
-        configured: they render every gloss of 3 signers, minutes on a CPU)."""
-        return replace(self, signers=3, epochs=1)
+        """The same steps at tiny sizes: 3 signers, one epoch, no real data (which a fresh
+        machine does not have; the rendered steps stay as configured: they render every gloss
+        of 3 signers, minutes on a CPU)."""
+        return replace(self, signers=3, epochs=1, real=())
+
+    def check_real(self) -> None:
+        """Every real data set is there (before any work starts), else one line that says how
+        to bring it in, or to train without it."""
+        for d in self.real or ():
+            if not (Path(d) / "splits.csv").is_file():
+                raise InputError(f"real data set {d} not found (no splits.csv): bring the real "
+                                 f"sources in with scripts/real_data.sh (docs/datasets.md), or "
+                                 f"--no-real to train on synthetic signing only")
 
 
 def _rendered_set(out: Path, vocab: str, signers: int, seed: int, workers: int) -> list[dict[str, Any]]:
@@ -142,6 +165,7 @@ def run_embedded(recipe: EmbeddedRecipe, work: str | Path, out: str | Path | Non
     """Synthetic data set -> (rendered clips read by MediaPipe) -> train -> (transfer check on
     rendered clips of unseen signers) -> copy the checkpoint to ``out`` (None: leave it in
     ``work``)."""
+    recipe.check_real()
     work = Path(work)
     v, vocab = recipe.name, recipe.vocab
     data = work / f"synth-{vocab}"
@@ -157,6 +181,7 @@ def run_embedded(recipe: EmbeddedRecipe, work: str | Path, out: str | Path | Non
         mix = work / f"render-train-{vocab}"
         steps += _rendered_set(mix, vocab, recipe.mix_signers, 2, recipe.workers)
         extra = [str(mix)]
+    extra += [str(d) for d in recipe.real or ()]  # real public data (MIT; docs/datasets.md)
     # 2. train (resumes after a kill; a finished run is not retrained)
     train = ["train", "--data", str(data), *extra, "--out", str(ckpt), "--vocab", vocab,
              "--preset", f"embedded-{v}", "--threads", str(recipe.threads),
@@ -374,10 +399,17 @@ def add_recipe_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("commands and alphabet only")
     g.add_argument("--mix-signers", type=int, metavar="N",
                    help="also train on MediaPipe landmarks of rendered clips of N more signers "
-                        "(seed 2; default 0 = landmark-only; the shipped commands model used 3)")
+                        "(seed 2; default 0 = landmark-only, as the shipped models)")
     g.add_argument("--check-signers", type=int, metavar="N",
                    help="transfer check on rendered clips of N unseen signers (seed 1) read by "
                         "MediaPipe (default 3; 0 skips it; with --smoke default 0)")
+    g.add_argument("--real", action="append", metavar="DIR",
+                   help="also train on this converted real data set (repeat for several; "
+                        "default: the shipped checkpoint's, made by scripts/real_data.sh: "
+                        + "; ".join(f"{n}: {', '.join(d) or 'none'}" for n, d in REAL_DATA.items())
+                        + ")")
+    g.add_argument("--no-real", action="store_true",
+                   help="train on synthetic signing only")
     g = p.add_argument_group("signs only")
     g.add_argument("--init", metavar="CKPT",
                    help="fine-tune from this checkpoint instead of training a fresh model")
@@ -389,7 +421,9 @@ def recipe_from_args(args: argparse.Namespace) -> EmbeddedRecipe | LiveRecipe:
     name = args.name
     if name == "signs":
         wrong = [f for f, v in (("--mix-signers", args.mix_signers),
-                                ("--check-signers", args.check_signers)) if v is not None]
+                                ("--check-signers", args.check_signers),
+                                ("--real", args.real), ("--no-real", args.no_real or None))
+                 if v is not None]
         if wrong:
             raise InputError(f"{wrong[0]} applies to the commands and alphabet recipes, not "
                              f"{name!r}")
@@ -404,8 +438,11 @@ def recipe_from_args(args: argparse.Namespace) -> EmbeddedRecipe | LiveRecipe:
     rec = EmbeddedRecipe(name)
     if args.smoke:
         rec = replace(rec.smoke(), check_signers=0)
+    if args.real and args.no_real:
+        raise InputError("--real and --no-real exclude each other")
     over = {"epochs": args.epochs, "threads": args.threads, "workers": args.workers,
-            "mix_signers": args.mix_signers, "check_signers": args.check_signers}
+            "mix_signers": args.mix_signers, "check_signers": args.check_signers,
+            "real": () if args.no_real else (tuple(args.real) if args.real else None)}
     return replace(rec, **{k: v for k, v in over.items() if v is not None})
 
 
@@ -418,8 +455,12 @@ def cmd_recipe(args: argparse.Namespace) -> dict[str, Any]:
     out: Path | None = Path(args.out) if args.out else None
     if out is None and not args.smoke:
         out = embedded_dir() / f"{vocab}.pt"
+    real = getattr(recipe, "real", ()) or ()
+    if isinstance(recipe, EmbeddedRecipe):
+        recipe.check_real()  # before any work
     info(f"recipe {args.name}{' (smoke: tiny sizes)' if args.smoke else ''}: {vocab} from "
-         f"SYNTHETIC signing; work folder {work}")
+         f"SYNTHETIC signing{' + real data ' + ', '.join(real) if real else ''}; work folder "
+         f"{work}")
     t0 = time.perf_counter()
     if isinstance(recipe, LiveRecipe):
         res = run_live(recipe, work, out if out is not None else work / f"{vocab}.pt")

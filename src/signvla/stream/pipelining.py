@@ -33,6 +33,8 @@ another (the reference the tests compare against, and a switch for debugging).
 
 from __future__ import annotations
 
+import sys
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -58,6 +60,11 @@ class PipelineConfig:
     # Read and decode the source on a thread of its own as well. None: yes, unless the frames
     # are already decoded in memory (a list or tuple of frames, an ArraySource).
     decode_thread: bool | None = None
+    # While a pipelined run is iterated, the interpreter's thread switch interval (ms; Python's
+    # default is 5). The landmark thread needs the GIL for a moment between two MediaPipe calls;
+    # with 5 ms it can wait that long behind the caller's Python work while MediaPipe idles.
+    # None: leave the interpreter's setting alone.
+    gil_switch_ms: float | None = 0.5
 
     def __post_init__(self) -> None:
         q = self.queue_size
@@ -67,6 +74,10 @@ class PipelineConfig:
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"PipelineConfig.{name} must be True or False, "
                                  f"got {getattr(self, name)!r}")
+        g = self.gil_switch_ms
+        if g is not None and (isinstance(g, bool) or not isinstance(g, (int, float))
+                              or not 0.01 <= g <= 100):
+            raise ValueError(f"PipelineConfig.gil_switch_ms must be None or in 0.01..100, got {g!r}")
         if self.decode_thread not in (None, True, False):
             raise ValueError(f"PipelineConfig.decode_thread must be None, True or False, "
                              f"got {self.decode_thread!r}")
@@ -80,6 +91,35 @@ class PipelineConfig:
 
 SEQUENTIAL = PipelineConfig(pipelined=False)  # every stage on the caller's thread
 LOSSLESS = PipelineConfig(pipelined=True, drop_oldest=False)  # pipelined, never drops a frame
+
+
+class _SwitchInterval:
+    """The interpreter's thread switch interval while at least one pipelined run asks for a
+    shorter one (runs may overlap: the web app's sessions); restored when the last one ends."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._held: list[float] = []
+        self._saved: float | None = None
+
+    def enter(self, ms: float) -> None:
+        with self._lock:
+            if not self._held:
+                self._saved = sys.getswitchinterval()
+            self._held.append(ms / 1000.0)
+            sys.setswitchinterval(min(self._held))
+
+    def exit(self, ms: float) -> None:
+        with self._lock:
+            self._held.remove(ms / 1000.0)
+            if self._held:
+                sys.setswitchinterval(min(self._held))
+            elif self._saved is not None:
+                sys.setswitchinterval(self._saved)
+                self._saved = None
+
+
+_SWITCH = _SwitchInterval()
 
 
 def is_live(source: Any) -> bool:
@@ -110,6 +150,7 @@ class SignRun:
         self._timer = timer
         self._stages: list[BackgroundIterator] = []  # [decode?, landmarks] when pipelined
         self._started = False
+        self._switch_ms: float | None = None  # the switch interval this run holds, if any
         self.frames_read = 0  # frames taken from the source
         self.frames_done = 0  # frames that reached the caller (read minus dropped)
         self.latency_ms: list[float] = []  # frame_to_decision per frame done
@@ -145,6 +186,9 @@ class SignRun:
         self._started = True
         c = self.config
         if c.pipelined:
+            if c.gil_switch_ms is not None:
+                self._switch_ms = float(c.gil_switch_ms)
+                _SWITCH.enter(self._switch_ms)
             src: Iterable = self._read()
             if self.decode_thread:
                 src = BackgroundIterator(src, c.queue_size, drop_oldest=c.drop_oldest,
@@ -171,6 +215,9 @@ class SignRun:
         """Stop and join every thread of this run (idempotent)."""
         for stage in reversed(self._stages):
             stage.close()
+        if self._switch_ms is not None:
+            _SWITCH.exit(self._switch_ms)
+            self._switch_ms = None
 
     def __enter__(self) -> SignRun:
         return self
