@@ -20,17 +20,27 @@ from signvla.errors import InputError
 from signvla.policy.local_vla.embedded import ship
 from signvla.policy.local_vla.modeling import read_meta
 
+WORLDS = {
+    "object": "SignVLA's synthetic LIBERO-style tabletop ('object' suite, robosuite/MuJoCo), not real LIBERO",
+    "libero_object": ("real LIBERO-Object (rpent-libero's environments and LIBERO's init states "
+                      "and assets on robosuite 1.5 / MuJoCo)"),
+}
+
 
 def header_from_eval(ckpt: str, eval_dir: Path, recipe: list[str], data: str, command: str) -> dict:
     res = json.loads((eval_dir / "results.json").read_text())
     (suite,) = res["suites"]  # one suite per shipped policy
     cfg = read_meta(ckpt)["config"]
     tasks = sorted(suite["tasks"], key=lambda t: t["task_id"])
+    if suite["suite"] not in WORLDS:
+        raise InputError(f"no world description for suite {suite['suite']!r}; known: {', '.join(WORLDS)}")
+    quality = json.loads((eval_dir / "config.json").read_text()).get("render_quality")
     return {
         "name": "local_vla_object",
-        "world": ("SignVLA's synthetic LIBERO-style tabletop ('object' suite, robosuite/MuJoCo), "
-                  "not real LIBERO"),
+        "world": WORLDS[suite["suite"]],
         "suite": suite["suite"],
+        # the render settings of its demos and of the evaluation (None: the simulator's default)
+        "render_quality": quality,
         "image_size": cfg["image_size"],
         "cameras": ["agentview"] + (["robot0_eye_in_hand"] if cfg.get("use_wrist") else []),
         "recipe": recipe,

@@ -1,10 +1,10 @@
 """The README's main command, `signvla demo`, end to end on the embedded defaults: the rendered
-SYNTHETIC signer (held-out signer 100) signs PICK TOMATO SAUCE PUT IN BASKET YES, the real
-MediaPipe and the live recognizer read the video, the instruction is confirmed and the shipped
-learned policy (the local VLA, trained in the tabletop object suite) carries it out from an init
-state its evaluation measured; and with --policy scripted the privileged expert does the butter
-task in real LIBERO-Object (the tabletop object suite where LIBERO is not installed). Each run
-writes the side-by-side video and the reports."""
+SYNTHETIC signer (held-out signer 100) signs PICK BUTTER PUT IN BASKET YES, the real MediaPipe
+and the live recognizer read the video, the instruction is confirmed and the shipped learned
+policy (the local VLA, trained on expert demos in real LIBERO-Object) carries it out in real
+LIBERO-Object from an init state its evaluation measured; and with --policy scripted --suite
+object the privileged expert does the tomato-sauce task in the project's tabletop suite. Each
+run writes the side-by-side video and the reports."""
 
 from __future__ import annotations
 
@@ -29,8 +29,8 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.mark.parametrize("variant", ["default", "scripted"])
 def test_demo_signs_a_command_and_the_robot_does_it(tmp_path, variant):
     out = tmp_path / "demo"
-    extra = [] if variant == "default" else ["--policy", "scripted", "--command",
-                                             "PICK BUTTER PUT IN BASKET"]
+    extra = [] if variant == "default" else ["--policy", "scripted", "--suite", "object",
+                                             "--command", "PICK TOMATO SAUCE PUT IN BASKET"]
     r = subprocess.run([sys.executable, "-m", "signvla.cli", "demo", "--json", "--out", str(out),
                         *extra],
                        capture_output=True, text=True, timeout=1200,
@@ -39,22 +39,20 @@ def test_demo_signs_a_command_and_the_robot_does_it(tmp_path, variant):
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads(r.stdout)
     assert rep["synthetic_signer"] is True
-    if variant == "default":  # the learned policy, in the suite it was trained in
-        obj, glosses = "tomato sauce", ["PICK", "TOMATO", "SAUCE", "PUT", "IN", "BASKET", "YES"]
-        assert rep["suite"] == "object" and rep["config"]["policy"] == "local"
+    if variant == "default":  # the learned policy, in real LIBERO-Object where it was trained
+        obj, glosses = "butter", ["PICK", "BUTTER", "PUT", "IN", "BASKET", "YES"]
+        assert rep["suite"] == "libero_object" and rep["config"]["policy"] == "local"
         assert "learned local VLA" in rep["policy_description"], rep["policy_description"]
-        assert "learned VLA" in rep["policy_label"]
+        assert "learned VLA" in rep["policy_label"] and "LIBERO-trained" in rep["policy_label"]
         assert "succeeded from on this task" in rep["init_state_why"]
         from signvla.policy.local_vla.embedded import embedded_path
         from signvla.policy.local_vla.modeling import read_meta
 
         won = read_meta(embedded_path())["shipped"]["measured"]["succeeded"][str(rep["task_id"])]
         assert rep["init_state"] == won[0]
-    else:  # the scripted expert in real LIBERO-Object where the set-up installed it
-        from signvla.sim.libero import libero_available
-
-        obj, glosses = "butter", ["PICK", "BUTTER", "PUT", "IN", "BASKET", "YES"]
-        assert rep["suite"] == ("libero_object" if libero_available() else "object"), rep["suite"]
+    else:  # the scripted expert in the project's tabletop suite
+        obj, glosses = "tomato sauce", ["PICK", "TOMATO", "SAUCE", "PUT", "IN", "BASKET", "YES"]
+        assert rep["suite"] == "object", rep["suite"]
     assert rep["recognized_glosses"] == glosses, rep["commits"]
     assert rep["instruction"] == f"pick up the {obj} and place it in the basket"
     assert rep["instruction_correct"] and rep["success"], rep

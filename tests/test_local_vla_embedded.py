@@ -1,6 +1,6 @@
 """The local VLA shipped in the package (``--policy local``): its header, its suite, one episode.
 
-The checkpoint is real (trained on the synthetic tabletop's scripted-expert demos; see its
+The checkpoint is real (trained on scripted-expert demos in real LIBERO-Object; see its
 header and docs/local_vla.md); these tests read it as a user's command does.
 """
 
@@ -18,6 +18,9 @@ from signvla.rollout.policies import check_policy_suite, make_policy, policy_sui
 from signvla.sim.envs import make_env, suite_tasks
 
 
+SUITE = "libero_object"  # the world the shipped policy was trained and measured in
+
+
 @pytest.fixture(scope="module")
 def policy():
     return make_policy("local")
@@ -27,15 +30,16 @@ def test_header_names_its_world_suite_cameras_and_measured_success():
     meta = read_meta(embedded_path())
     head = meta["shipped"]
     assert set(HEADER_KEYS) <= set(head)
-    assert head["suite"] == "object" and "synthetic" in head["world"].lower()
+    assert head["suite"] == SUITE and "real LIBERO" in head["world"]
     assert head["image_size"] == meta["config"]["image_size"] == 64
+    assert head["render_quality"] == "fast"  # its demos' and its evaluation's render settings
     m = head["measured"]
-    assert len(m["per_task"]) == len(suite_tasks("object"))
+    assert len(m["per_task"]) == len(suite_tasks(SUITE))
     assert sum(m["per_task"]) == m["successes"] <= m["episodes"]
     assert m["success_rate"] == pytest.approx(m["successes"] / m["episodes"])
     assert "sim eval" in m["command"] and "--policy" in m["command"]
     # it was trained on every instruction of its suite, so each one is encodable
-    tasks = suite_tasks("object")
+    tasks = suite_tasks(SUITE)
     assert {t.instruction for t in tasks} <= set(meta["instructions"])
     assert str(m["successes"]) in describe(meta)
 
@@ -44,21 +48,26 @@ def test_policy_metadata_says_what_it_reads(policy):
     md = policy.metadata
     assert md.name == "local" and md.needs_images
     assert md.extra["image_size"] == 64 and md.extra["cameras"][0] == "agentview"
-    assert md.extra["shipped"]["suite"] == "object"
+    assert md.extra["shipped"]["suite"] == SUITE
+    from signvla.rollout.episode import sim_config_for
+
+    cfg = sim_config_for(md)  # environments for it render as it was trained
+    assert cfg.render_quality == "fast" and cfg.image_size == 64
+    assert sim_config_for(md, render_quality="full").render_quality == "full"  # unless told
 
 
 def test_suite_check_refuses_other_worlds_before_work():
-    assert policy_suites("local") == ("object",)
-    check_policy_suite("local", "object")
-    with pytest.raises(InputError, match="libero_object.*--suite object"):
-        check_policy_suite("local", "libero_object")
+    assert policy_suites("local") == (SUITE,)
+    check_policy_suite("local", SUITE)
+    with pytest.raises(InputError, match=f"'object'.*--suite {SUITE}"):
+        check_policy_suite("local", "object")
     assert policy_suites("scripted") is None
 
 
 def test_one_short_closed_loop_episode(policy):
     from signvla.rollout.episode import run_episode, sim_config_for
 
-    env = make_env("object", 0, sim_config_for(policy.metadata))
+    env = make_env(SUITE, 0, sim_config_for(policy.metadata))
     seen: list[np.ndarray] = []
     try:
         r = run_episode(env, policy, 0, max_steps=24,
@@ -86,10 +95,12 @@ def test_ship_copies_weights_and_header_and_refuses_a_short_header(tmp_path):
 
 
 # openpi's and OpenVLA-OFT's LIBERO clients send 224 px images (openpi padded), which the
-# policy shrinks back to 64 px: not bit-identical pictures, so the first action agrees only
-# approximately (seen: 0.010); GR00T's client sends the camera as it is
-SERVE_CASES = {"gr00t": ((), "gr00t", 1e-4), "openpi": ((), "openpi", 0.05),
-               "oft": (("--openvla-variant", "oft"), "openvla", 0.05)}
+# policy shrinks back to 64 px: the server's policy does not see the camera's own picture, and
+# a gripper decision on its edge may flip on it (seen on a LIBERO reset observation). The
+# reference is therefore the direct policy on the observation the server decodes from the very
+# request the client built (the wire codecs are lossless), which must agree to float precision.
+SERVE_CASES = {"gr00t": ((), "gr00t"), "openpi": ((), "openpi"),
+               "oft": (("--openvla-variant", "oft"), "openvla")}
 
 
 @pytest.mark.network
@@ -97,30 +108,43 @@ SERVE_CASES = {"gr00t": ((), "gr00t", 1e-4), "openpi": ((), "openpi", 0.05),
 @pytest.mark.parametrize("case", list(SERVE_CASES))
 def test_serve_policy_local_over_each_protocol(case, policy, tmp_path):
     """``serve-policy --policy local`` (a real subprocess on loopback): a client of each
-    protocol gets the shipped policy's own first action for a real tabletop observation."""
-    extra, protocol, atol = SERVE_CASES[case]
+    protocol gets the shipped policy's own first action for a real LIBERO observation, as
+    the server decodes it from the client's request."""
+    extra, protocol = SERVE_CASES[case]
     pytest.importorskip("zmq" if protocol == "gr00t" else "websockets", reason="remote extra missing")
     from serving import serve_policy_subprocess
+    from signvla.policy import mapping as m
     from signvla.rollout.episode import sim_config_for
 
-    env = make_env("object", 7, sim_config_for(policy.metadata))
+    env = make_env(SUITE, 7, sim_config_for(policy.metadata))
     try:
         obs = env.reset(0)
     finally:
         env.close()
     instruction = env.task.instruction
-    direct = policy.infer(obs, instruction)
     proc, port = serve_policy_subprocess(tmp_path, protocol, "--policy", "local", *extra)
     try:
         client = make_policy(f"{protocol}://127.0.0.1:{port}?timeout=30"
                              + ("&variant=oft" if case == "oft" else ""))
         remote = client.infer(obs, instruction)
+        if protocol == "openpi":  # what the server's policy sees: the decoded request
+            seen, prompt = m.openpi_to_libero_obs(client.build_observation(obs, instruction))
+        elif protocol == "openvla":
+            body = client.build_body(obs, instruction)
+            seen, prompt = m.openvla_to_libero_obs(body)
+        else:  # GR00T's client sends the cameras as they are
+            seen, prompt = obs, instruction
         getattr(client, "close", lambda: None)()
     finally:
         proc.terminate()
         proc.wait(timeout=30)
+    direct = policy.infer(seen, prompt)
+    assert prompt == instruction
     assert remote.shape[1] == 7 and np.isfinite(remote).all()
-    np.testing.assert_allclose(remote[0], direct[0], atol=atol)
+    np.testing.assert_allclose(remote[0], direct[0], atol=1e-4)
+    if protocol != "gr00t":  # the degraded picture is the only difference from the camera's
+        raw = policy.infer(obs, instruction)
+        np.testing.assert_allclose(direct[0][:6], raw[0][:6], atol=0.15)
 
 
 def test_plain_openvla_refuses_the_wrist_reading_policy_before_serving(capsys):
@@ -145,7 +169,8 @@ def test_serve_runs_the_shipped_policy_on_its_control_thread():
     from signvla.app.web import ServeConfig
     from signvla.app.web.state import WebApp
 
-    app = WebApp(ServeConfig(port=0, policy="local", task=5, view_fps=1.0, view_size=96))
+    app = WebApp(ServeConfig(port=0, policy="local", suite=SUITE, task=6, view_fps=1.0,
+                             view_size=96))
     app.load()
     try:
         assert app.load_error is None, app.load_error
@@ -157,3 +182,21 @@ def test_serve_runs_the_shipped_policy_on_its_control_thread():
         assert app.robot_state()["faults"] == 0
     finally:
         app.close()
+
+
+def test_demo_auto_picks_its_world_and_falls_back_without_libero(monkeypatch, capsys):
+    """``demo --suite auto``: the shipped policy's own suite; where real LIBERO is missing it
+    cannot run (it knows only LIBERO-Object's pictures), so the scripted expert runs in the
+    tabletop suite instead, and the user is told why."""
+    import signvla.sim.libero as libero
+    from signvla.app.cli import resolve_demo_suite
+
+    monkeypatch.setattr(libero, "libero_available", lambda: True)
+    assert resolve_demo_suite("auto", "local") == (SUITE, "local")
+    assert resolve_demo_suite("auto", "scripted") == ("libero_object", "scripted")
+    assert resolve_demo_suite("object", "scripted") == ("object", "scripted")  # as asked
+    monkeypatch.setattr(libero, "libero_available", lambda: False)
+    assert resolve_demo_suite("auto", "local") == ("object", "scripted")
+    err = capsys.readouterr().err
+    assert "real LIBERO is not available" in err and "scripted expert" in err
+    assert resolve_demo_suite("auto", "scripted") == ("object", "scripted")

@@ -27,27 +27,33 @@ def suite_help() -> str:
     return "suite whose scene is on the table: " + ", ".join(scene_suites())
 
 
-def resolve_demo_suite(suite: str, policy: str = "scripted") -> str:
-    """``auto``: the suite a policy was trained for where it says (the shipped ``local`` VLA's
-    header); else real LIBERO-Object, the paper's benchmark, where LIBERO is installed (the set-up
-    installs it); else the project's tabletop ``object`` suite, saying why."""
+def resolve_demo_suite(suite: str, policy: str = "scripted") -> tuple[str, str]:
+    """(suite, policy) for the demo. ``auto``: the suite a policy was trained for where it says
+    (the shipped ``local`` VLA's header: real LIBERO-Object); else real LIBERO-Object, the
+    paper's benchmark, where LIBERO is installed (the set-up installs it); else the project's
+    tabletop ``object`` suite, saying why. Without LIBERO the shipped learned policy cannot run
+    (it knows only LIBERO-Object's pictures), so ``auto`` then runs the scripted expert in the
+    tabletop suite, saying so."""
     if suite != "auto":
-        return suite
+        return suite, policy
+    from signvla.console import warn
     from signvla.rollout.policies import check_policy_name, policy_suites
+    from signvla.sim.libero import INSTALL_HELP, libero_available
 
     check_policy_name(policy)
     trained = policy_suites(policy)
     if trained:
-        return trained[0]
-    from signvla.sim.libero import INSTALL_HELP, libero_available
-
+        if trained[0].startswith("libero_") and not libero_available():
+            warn(f"real LIBERO is not available ({INSTALL_HELP}), and policy {policy!r} was "
+                 f"trained in {trained[0]} only: the demo runs the scripted expert in the "
+                 f"project's tabletop 'object' suite instead")
+            return "object", "scripted"
+        return trained[0], policy
     if libero_available():
-        return "libero_object"
-    from signvla.console import warn
-
+        return "libero_object", policy
     warn(f"real LIBERO is not available, so the demo runs in the project's tabletop 'object' "
          f"suite ({INSTALL_HELP})")
-    return "object"
+    return "object", policy
 
 
 def add_demo_args(p: argparse.ArgumentParser) -> None:
@@ -59,14 +65,14 @@ def add_demo_args(p: argparse.ArgumentParser) -> None:
                    help="confirmation sign appended to the command ('' = execute without YES)")
     p.add_argument("--suite", default="auto",
                    help="auto (the suite the policy was trained in, for the shipped learned one "
-                        "the tabletop 'object' suite; else real LIBERO-Object where installed, "
-                        "else the tabletop 'object' suite) or a " + suite_help())
+                        "real LIBERO-Object; else real LIBERO-Object where installed, else the "
+                        "tabletop 'object' suite) or a " + suite_help())
     p.add_argument("--task", type=int, default=None,
                    help="task id of the scene (default: the task the command names)")
     p.add_argument("--policy", default=DemoDefaults.policy,
                    help=policy_help() + f" (default {DemoDefaults.policy}: the shipped learned "
-                   "VLA, trained in the tabletop object suite; scripted: the privileged expert, "
-                   "which with --suite auto runs in real LIBERO-Object)")
+                   "VLA, trained in real LIBERO-Object; scripted: the privileged expert, which "
+                   "with --suite auto runs in real LIBERO-Object too)")
     p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help=checkpoint_help())
     p.add_argument("--source", default="synthetic",
                    help="'synthetic' (rendered signer) or a video file / image folder")
@@ -88,9 +94,9 @@ def cmd_demo(args: argparse.Namespace) -> dict:
     from signvla.console import info
 
     check_dir_out("--out", args.out, "demo.mp4")
-    cfg = DemoConfig(command=args.command, confirm_sign=args.confirm_sign,
-                     suite=resolve_demo_suite(args.suite, args.policy),
-                     task_id=args.task, policy=args.policy, checkpoint=args.checkpoint,
+    suite, policy = resolve_demo_suite(args.suite, args.policy)
+    cfg = DemoConfig(command=args.command, confirm_sign=args.confirm_sign, suite=suite,
+                     task_id=args.task, policy=policy, checkpoint=args.checkpoint,
                      source=args.source, signer=args.signer, seed=args.seed,
                      init_state=args.init_state, out=args.out, view_size=args.view_size,
                      max_steps=args.max_steps, quiet=args.quiet)

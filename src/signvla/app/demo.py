@@ -26,9 +26,9 @@ from signvla.recognition.predict import DEFAULT_CHECKPOINT
 class DemoConfig:
     """One demo run."""
 
-    # glosses the synthetic signer signs (tomato sauce: signable with command signs alone, and
-    # the shipped learned policy's best such task, 9/10 over the evaluation init states)
-    command: str = "PICK TOMATO SAUCE PUT IN BASKET"
+    # glosses the synthetic signer signs: the paper's butter task in real LIBERO-Object
+    # (signable with command signs alone), where the shipped learned policy was trained
+    command: str = "PICK BUTTER PUT IN BASKET"
     confirm_sign: str = "YES"  # appended confirmation sign ("" = none, and no confirmation rule)
     suite: str = "object"  # tabletop suite (object, goal)
     task_id: int | None = None  # scene task; None = the task the command names
@@ -255,7 +255,9 @@ def policy_label(name: str, meta, task_id: int) -> tuple[str, str]:
         per = m["per_task"]
         here = (f"{per[task_id]}/{m['episodes'] // len(per)} this task, " if task_id < len(per)
                 else "")
-        return (f"{name}: learned VLA, cameras only, tabletop-trained ({here}"
+        where = ("LIBERO-trained" if str(head.get("suite", "")).startswith("libero_")
+                 else "tabletop-trained")
+        return (f"{name}: learned VLA, cameras only, {where} ({here}"
                 f"{m['success_rate']:.0%} suite)", str(extra.get("description")))
     if name == "scripted":
         return name, "scripted expert (reads the simulator's object poses; sees no camera)"

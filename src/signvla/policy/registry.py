@@ -59,7 +59,7 @@ def _local(name: str, **kw: Any) -> Policy:
 # name -> factory(name, **options)
 POLICIES: dict[str, Callable[..., Policy]] = {
     "echo": _echo,  # diagnostic: reflects its observation (wiring checks), not a controller
-    "local": _local,  # the local VLA shipped in the package (tabletop-trained; see its header)
+    "local": _local,  # the local VLA shipped in the package (LIBERO-Object-trained; see its header)
 }
 # scheme (before "://" or ":") -> factory(full name, **options)
 SCHEMES: dict[str, Callable[..., Policy]] = {

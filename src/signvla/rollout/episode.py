@@ -136,6 +136,10 @@ def policy_image_size(meta, image_size: int | None = None) -> int:
 
 def sim_config_for(meta, image_size: int | None = None, render_quality: str | None = None) -> SimConfig:
     """How to build an environment for a policy: render only when it looks, only the cameras
-    it reads, at the size it was trained at (a resized picture differs from a training frame)."""
+    it reads, at the size and with the render settings it was trained at (a resized or
+    differently lit picture differs from a training frame; ``metadata.extra["render_quality"]``,
+    e.g. the shipped local VLA's "fast")."""
+    if render_quality is None and isinstance(meta.extra, dict):
+        render_quality = meta.extra.get("render_quality")
     return SimConfig(image_size=policy_image_size(meta, image_size), render=bool(meta.needs_images),
                      cameras=policy_cameras(meta), render_quality=render_quality)

@@ -163,7 +163,7 @@ def evaluate(cfg: EvalConfig, progress: Callable | None = None) -> EvalResult:
         config_path = out_dir / "config.json"
         mine = {"policy": cfg.policy, "num_wait_steps": cfg.num_wait_steps,
                 "max_steps": cfg.max_steps, "image_size": cfg.image_size,
-                "replan_steps": cfg.replan_steps}
+                "replan_steps": cfg.replan_steps, "render_quality": cfg.render_quality}
         if config_path.exists():
             theirs = json.loads(config_path.read_text())
             if {k: theirs.get(k) for k in mine} != mine:

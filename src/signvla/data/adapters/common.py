@@ -226,7 +226,7 @@ def parse_signer_ranges(text: str) -> tuple[tuple[str, int, int], ...]:
     if not out:
         raise InputError(f"no signer ranges in {text!r}; expected NAME:FIRST-LAST,...")
     spans = sorted(out, key=lambda r: r[1])
-    for a, b in zip(spans, spans[1:]):
+    for a, b in zip(spans, spans[1:], strict=False):
         if b[1] <= a[2]:
             raise InputError(f"signer ranges {a[0]}:{a[1]}-{a[2]} and {b[0]}:{b[1]}-{b[2]} overlap")
     return tuple(out)

@@ -41,7 +41,10 @@ class LocalVLAPolicy:
                    "cameras": list(self.cameras), "instructions": list(self.meta["instructions"]),
                    "trained_steps": self.meta["train"]["step"],
                    "description": describe(self.meta),
-                   **({"shipped": head} if (head := shipped_header(self.meta)) else {})})
+                   **({"shipped": head} if (head := shipped_header(self.meta)) else {}),
+                   # the camera render settings it was trained on (a shipped header says)
+                   **({"render_quality": head["render_quality"]}
+                      if head and head.get("render_quality") else {})})
 
     def reset(self) -> None:
         """Stateless between calls: nothing to clear."""
