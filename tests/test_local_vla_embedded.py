@@ -17,7 +17,6 @@ from signvla.policy.local_vla.modeling import read_meta
 from signvla.rollout.policies import check_policy_suite, make_policy, policy_suites
 from signvla.sim.envs import make_env, suite_tasks
 
-
 SUITE = "libero_object"  # the world the shipped policy was trained and measured in
 
 
