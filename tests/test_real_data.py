@@ -36,7 +36,8 @@ REAL = Path(os.environ.get("SIGNVLA_REAL_DATA", Path(__file__).resolve().parents
 def need(name: str) -> Path:
     p = REAL / name
     if not p.is_dir():
-        pytest.skip(f"real data {p} not present (bring it in as docs/datasets.md says)")
+        pytest.skip(f"real data {p} not present (bring it in with scripts/real_data.sh; "
+                    "docs/datasets.md)")
     return p
 
 
