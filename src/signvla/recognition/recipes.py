@@ -455,9 +455,7 @@ def cmd_recipe(args: argparse.Namespace) -> dict[str, Any]:
     out: Path | None = Path(args.out) if args.out else None
     if out is None and not args.smoke:
         out = embedded_dir() / f"{vocab}.pt"
-    real = getattr(recipe, "real", ()) or ()
-    if isinstance(recipe, EmbeddedRecipe):
-        recipe.check_real()  # before any work
+    real = getattr(recipe, "real", ()) or ()  # run_embedded checks it before any work
     info(f"recipe {args.name}{' (smoke: tiny sizes)' if args.smoke else ''}: {vocab} from "
          f"SYNTHETIC signing{' + real data ' + ', '.join(real) if real else ''}; work folder "
          f"{work}")
