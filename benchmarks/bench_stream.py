@@ -18,10 +18,9 @@ Paths:
                       frame after another on one thread
   pipelined           ``SignPipeline.run(frames, LOSSLESS)``: landmarks on their own thread,
                       overlapping the previous frame's features / model / buffer (file: a decode
-                      thread feeds the landmark thread); the interpreter's thread switch
-                      interval is 0.5 ms while it runs
-  pipelined GIL 5ms   the same with Python's default switch interval (5 ms), to show what the
-                      shorter one buys
+                      thread feeds the landmark thread)
+  pipelined GIL 0.5ms the same with the interpreter's thread switch interval at 0.5 ms instead
+                      of Python's 5 (``PipelineConfig.gil_switch_ms``), to show what it buys
 
 Latency per frame = the frame leaving the source -> its commit decision made (the buffer and the
 session have seen it). At full throughput it includes the time a frame waits in a queue; the
@@ -159,7 +158,7 @@ def main() -> None:
         "bare + decode": lambda: bare(True),
         "sequential": lambda: full(SEQUENTIAL, False),
         "pipelined": lambda: full(LOSSLESS, False),
-        "pipelined GIL 5ms": lambda: full(replace(LOSSLESS, gil_switch_ms=None), False),
+        "pipelined GIL 0.5ms": lambda: full(replace(LOSSLESS, gil_switch_ms=0.5), False),
         "sequential file": lambda: full(SEQUENTIAL, True),
         "pipelined file": lambda: full(LOSSLESS, True),
     }

@@ -63,8 +63,9 @@ class PipelineConfig:
     # While a pipelined run is iterated, the interpreter's thread switch interval (ms; Python's
     # default is 5). The landmark thread needs the GIL for a moment between two MediaPipe calls;
     # with 5 ms it can wait that long behind the caller's Python work while MediaPipe idles.
-    # None: leave the interpreter's setting alone.
-    gil_switch_ms: float | None = 0.5
+    # None (default): leave the interpreter's setting alone; 0.5 measured no clear gain on the
+    # 2-core machine (benchmarks/bench_stream.py, rounds within +-15 % of each other).
+    gil_switch_ms: float | None = None
 
     def __post_init__(self) -> None:
         q = self.queue_size
