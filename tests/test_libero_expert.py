@@ -73,6 +73,39 @@ def test_upright_box_of_a_bottle_lying_in_its_frame():
     assert np.allclose(u.centre, (0.1, 0.2, 0.5)) and abs(u.top - 0.57) < 1e-9
 
 
+def test_box_distance_of_a_turned_box():
+    """Fixture clearances use the box itself (a cabinet's circle would cover half the table):
+    outside distances, and negative inside, for a box turned 90 degrees."""
+    from signvla.sim.libero.expert import Upright, _box_distance, _footprint
+    from signvla.sim.objects import Geom, ObjectSpec
+
+    spec = ObjectSpec(name="cab", geoms=(Geom("box", (0.1, 0.05, 0.1)),), half_size=(0.1, 0.05, 0.1),
+                      role="surface")
+    yaw = np.pi / 2  # its long side now runs along world y
+    box = Upright(spec, np.zeros(3), np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)]))
+    table = [((0.2, 0.0), 0.15), ((0.0, 0.2), 0.1), ((0.0, 0.0), -0.05), ((0.08, 0.13), np.hypot(0.03, 0.03))]
+    for point, want in table:
+        assert abs(_box_distance(np.array([point]), box) - want) < 1e-9, point
+    # a hand footprint 22 cm long along x, 10 cm from the box's side: its nearest point counts
+    hand = _footprint(np.array([0.0, 0.25]), np.array([1.0, 0.0]), np.array([0.0, 1.0]), 0.11, 0.035)
+    assert abs(_box_distance(hand, box) - (0.25 - 0.035 - 0.1)) < 1e-9
+
+
+def test_position_integral_does_not_wind_up_on_a_long_move():
+    """Anti-windup: far from the target an axis sums nothing, so a fast descent does not carry
+    a wound-up sum past the grasp height (it pressed the fingers into the stove and jammed)."""
+    from signvla.sim.expert import ExpertConfig, ScriptedPolicy
+
+    p = ScriptedPolicy(ExpertConfig())
+    p._yaw = 0.0
+    eef, r = np.zeros(3), np.diag([1.0, -1.0, -1.0])
+    for _ in range(20):
+        p._action(np.array([0.0, 0.0, -0.10]), eef, r, -1.0)  # 10 cm below: far
+    assert np.all(p._integral == 0.0)
+    a = p._action(np.array([0.0, 0.0, 0.005]), eef, r, -1.0)  # then 5 mm above: near
+    assert p._integral[2] == pytest.approx(0.005) and a[0, 2] > 0
+
+
 # -- coverage ------------------------------------------------------------------------------------
 @needs_libero
 def test_expert_covers_object_spatial_and_part_of_goal():
@@ -81,7 +114,7 @@ def test_expert_covers_object_spatial_and_part_of_goal():
     assert all(covered("libero_object", t) for t in range(10))
     assert all(covered("libero_spatial", t) for t in range(10))
     goal = [t for t in range(10) if covered("libero_goal", t)]
-    assert goal == [1, 2, 4, 6, 8]
+    assert goal == [1, 2, 4, 6, 7, 8]
 
 
 @needs_libero
@@ -93,7 +126,7 @@ def test_sim_list_says_which_tasks_the_expert_covers(capsys):
 
     out = json.loads(capsys.readouterr().out)
     flags = [t["scripted_expert"] for t in out["suites"]["libero_goal"]]
-    assert flags == [False, True, True, False, True, False, True, False, True, False]
+    assert flags == [False, True, True, False, True, False, True, True, True, False]
 
 
 # -- episodes ------------------------------------------------------------------------------------
@@ -127,6 +160,29 @@ def test_scripted_expert_solves_libero_object_butter():
 def test_scripted_expert_solves_libero_spatial_bowl_on_plate():
     """The rim grasp: the black bowl is too wide for the fingers."""
     r, _ = _episode("libero_spatial", 0, 0)
+    assert r.success and r.policy_errors == 0, r
+
+
+@needs_libero
+@pytest.mark.sim
+@pytest.mark.slow
+@pytest.mark.parametrize("task,k,why", [
+    (1, 0, "the ramekin beside the rim: the outer finger pinched it and carried it off"),
+    (6, 1, "the cabinet beside the bowl: the 22 cm hand swept into its side on the way"),
+    (7, 3, "the bowl on the stove: a wound-up integral pressed the fingers into the stove"),
+])
+def test_scripted_expert_spatial_cases_that_failed(task, k, why):
+    """LIBERO-Spatial layouts the expert once ran out of its 220 steps on, each for a reason."""
+    r, _ = _episode("libero_spatial", task, k)
+    assert r.success and r.policy_errors == 0, (why, r)
+
+
+@needs_libero
+@pytest.mark.sim
+@pytest.mark.slow
+def test_scripted_expert_turns_on_the_stove():
+    """LIBERO-Goal task 7: grasp the knob's disc and twist past LIBERO's 0.5 rad."""
+    r, _ = _episode("libero_goal", 7, 0)
     assert r.success and r.policy_errors == 0, r
 
 

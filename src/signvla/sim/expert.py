@@ -35,8 +35,13 @@ class ExpertConfig:
     pos_gain: float = 25.0  # action per metre of position error (1.0 = 5 cm OSC step)
     pos_ki: float = 3.0  # action per metre of summed position error (removes steady-state error)
     integral_limit: float = 0.1  # metres: clamp of the summed error
+    # metres: an axis sums its error only while within this distance of its target (anti-windup:
+    # a 10 cm descent at full speed would otherwise wind the sum to its clamp and press the
+    # fingers past the grasp height, into the support, where they jam)
+    integral_zone: float = 0.02
     rot_gain: float = 2.0  # action per radian of orientation error (1.0 = 0.5 rad)
     approach_height: float = 0.10  # metres above the grasp point before descending
+    descend_step: float = 0.02  # metres: the descent's target leads the grip site by at most this
     min_grasp_height: float = 0.012  # lowest grip-site height above the table
     tall_grasp_depth: float = 0.035  # tall objects are grasped this far below their top
     clearance: float = 0.04  # carried object's bottom above the tallest other object
@@ -59,7 +64,8 @@ class ExpertConfig:
     yaw_window: float = -np.pi / 4
 
     def __post_init__(self) -> None:
-        for name in ("pos_gain", "rot_gain", "approach_height", "clearance", "pos_tol"):
+        for name in ("pos_gain", "rot_gain", "approach_height", "clearance", "pos_tol", "integral_zone",
+                     "descend_step"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"ExpertConfig.{name} must be positive, got {getattr(self, name)!r}")
         if not -np.pi <= self.yaw_window <= 0:
@@ -241,6 +247,11 @@ class ScriptedPolicy:
         order = [y for _, _, y in scored]
         return order[self.retries % len(order)]
 
+    def _travel_z(self, eef: np.ndarray, target: np.ndarray) -> float:
+        """Lowest grip-site height for the approach's way from ``eef`` to ``target`` (the
+        tabletop has nothing taller on the way than the approach height already clears)."""
+        return float(target[2])
+
     def _grasp_z(self, spec: ObjectSpec, pos: np.ndarray) -> float:
         c = self.config
         z = pos[2]
@@ -285,6 +296,7 @@ class ScriptedPolicy:
         self._phase_steps = 0
         self._integral = np.zeros(3)
         self._z_hist: list[float] = []
+        self._going_down = False
 
     # -- Policy protocol -------------------------------------------------------------------
     def infer(self, obs: Observation, instruction: str) -> np.ndarray:
@@ -308,6 +320,7 @@ class ScriptedPolicy:
             target = np.array([gxy[0], gxy[1], self._grasp_z(held, opos) + c.approach_height])
             if self._phase_steps < 3:  # first rise, then travel: never sweep low over the table
                 target[2] = max(target[2], eef[2])
+            target[2] = max(target[2], self._travel_z(eef, target))
             xy_err = np.linalg.norm(target[:2] - eef[:2])
             if xy_err < c.align_tol and self._reached(eef, target, r_cur, tol=3 * c.pos_tol):
                 self._next("descend")
@@ -315,17 +328,27 @@ class ScriptedPolicy:
             grasp_z = self._grasp_z(held, opos)
             gxy = self._grasp_xy(opos)
             xy_err = np.linalg.norm(gxy - eef[:2])
-            # go down only while centred over the object; otherwise re-centre at this height
-            target = np.array([gxy[0], gxy[1], grasp_z if xy_err < c.align_tol else eef[2]])
-            self._z_hist.append(float(eef[2]))
+            # go down only while centred over the object (hysteresis: start within align_tol,
+            # stop past twice that), otherwise re-centre at this height; at most descend_step a
+            # step: a full-speed drop swings the hand sideways on a stretched-out arm
+            if xy_err < c.align_tol:
+                self._going_down = True
+            elif xy_err > 2 * c.align_tol:
+                self._going_down = False
+            if self._going_down:
+                target = np.array([gxy[0], gxy[1], max(grasp_z, eef[2] - c.descend_step)])
+                self._z_hist.append(float(eef[2]))
+            else:  # holding height to re-centre: not a stall
+                target = np.array([gxy[0], gxy[1], eef[2]])
+                self._z_hist.clear()
             stalled = len(self._z_hist) > 6 and abs(self._z_hist[-6] - eef[2]) < 0.001
             low_enough = eef[2] < grasp_z + 0.025
             if (self._reached(eef, target, r_cur, tol=c.pos_tol / 2) and abs(eef[2] - grasp_z) < c.pos_tol) \
-                    or (stalled and low_enough and xy_err < c.align_tol) \
+                    or (stalled and low_enough and self._going_down) \
                     or self._phase_steps > c.phase_budget:
                 self._hold_xy = self._grasp_xy(opos).copy()
                 self._next("close")
-            elif stalled and not low_enough and xy_err < c.align_tol:
+            elif stalled and not low_enough and self._going_down:
                 self._retry()  # blocked high on the way down (landed on the object): start over
         elif self.phase == "close":
             hold = self._hold_xy if self._hold_xy is not None else self._grasp_xy(opos)
@@ -354,7 +377,12 @@ class ScriptedPolicy:
             gripper = 1.0
             xy, z = self._place_target(obs, task, held)
             target = np.array([xy[0], xy[1], z])
-            if self._reached(eef, target, r_cur, tol=c.pos_tol):
+            self._z_hist.append(float(eef[2]))
+            # set down early: the object's bottom on its support stops the hand a little short
+            # of the target, and friction then holds the last millimetres of xy error
+            resting = len(self._z_hist) > 6 and abs(self._z_hist[-6] - eef[2]) < 0.001 \
+                and eef[2] - z < 0.02 and np.linalg.norm(target[:2] - eef[:2]) < 0.02
+            if resting or self._reached(eef, target, r_cur, tol=c.pos_tol):
                 self._next("open")
         elif self.phase == "open":
             xy, z = self._place_target(obs, task, held)
@@ -383,7 +411,8 @@ class ScriptedPolicy:
         action = np.zeros(7, dtype=np.float32)
         err = target - eef
         # integral term: OSC's impedance leaves a few-mm steady-state error on small deltas
-        self._integral = np.clip(self._integral + err, -c.integral_limit, c.integral_limit)
+        near = np.abs(err) < c.integral_zone
+        self._integral = np.where(near, np.clip(self._integral + err, -c.integral_limit, c.integral_limit), 0.0)
         action[:3] = np.clip(c.pos_gain * err + c.pos_ki * self._integral, -1.0, 1.0)
         action[3:6] = np.clip(c.rot_gain * rot_err, -1.0, 1.0)
         action[6] = gripper

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from signvla.policy.base import NOOP_ACTION, Observation, PolicyError
-from signvla.sim.expert import ExpertConfig, ScriptedPolicy, _quat_xyzw_to_mat
+from signvla.sim.expert import R_DOWN, ExpertConfig, ScriptedPolicy, _quat_xyzw_to_mat, _rot_z
 from signvla.sim.objects import Geom, ObjectSpec
 
 # Suites searched for an instruction, in this order (libero_90 last: it repeats scenes).
@@ -39,6 +39,11 @@ PLACE_REGIONS = ("_cook_region", "_top_side")
 PUSH_ONLY = ("plate_1",)  # LIBERO-Goal pushes the plate (too flat to grasp); no push primitive yet
 RIM_INSET = 0.012  # metres: a rim grasp closes this far inside the rim's outer edge
 RIM_DEPTH = 0.02  # ... and this far below its top
+KNOB_GRIP_HEIGHT = 0.008  # metres above the stove knob's origin: the middle of its 1.3 cm collision disc
+KNOB_TWIST = 1.2  # radians the wrist turns with the knob held (LIBERO: on from 0.5 rad)
+KNOB_ON = 0.5  # LIBERO's FlatStove.turn_on threshold (radians)
+FINGER_REACH = 0.05  # metres: open fingertips' outer faces from the grip site, along the closing axis
+FINGER_HALF_WIDTH = 0.012  # ... and their half width across it
 
 
 def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
@@ -46,6 +51,24 @@ def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
     ab = b - a
     t = float(np.clip((p - a) @ ab / max(float(ab @ ab), 1e-9), 0.0, 1.0))
     return float(np.linalg.norm(p - (a + t * ab)))
+
+
+def _footprint(centre: np.ndarray, along: np.ndarray, across: np.ndarray, half_along: float,
+               half_across: float) -> np.ndarray:
+    """Points covering a rectangle in xy (a 9 x 3 grid), for box distances."""
+    a = np.linspace(-half_along, half_along, 9)
+    b = np.linspace(-half_across, half_across, 3)
+    return np.array([centre + i * along + j * across for i in a for j in b])
+
+
+def _box_distance(points: np.ndarray, box: Upright) -> float:
+    """Least xy distance from ``points`` to an upright box (negative: inside it, by how much)."""
+    yaw = 2 * np.arctan2(box.quat[2], box.quat[3])
+    rot = np.array([[np.cos(yaw), np.sin(yaw)], [-np.sin(yaw), np.cos(yaw)]])
+    local = np.abs((points - box.centre[:2]) @ rot.T) - np.asarray(box.spec.half_size[:2])
+    outside = np.linalg.norm(np.maximum(local, 0.0), axis=1)
+    inside = np.minimum(local.max(axis=1), 0.0)
+    return float((outside + inside).min())
 
 
 @dataclass(frozen=True)
@@ -98,6 +121,8 @@ def plan_for_goal(goal: tuple[tuple[str, ...], ...], objects: tuple[str, ...]) -
                 steps.append(Step("on", what, where))  # a region site: the stove, the cabinet top
             else:
                 return None  # inside drawers, pushing, the rack: not covered yet
+        elif name == "turnon" and len(pred) == 2 and f"{pred[1]}".startswith("flat_stove"):
+            steps.append(Step("turn_on", pred[1]))  # the stove's knob: grasp it and twist
         else:
             return None
     return tuple(steps) or None
@@ -261,6 +286,8 @@ class LiberoExpert(ScriptedPolicy):
             self._plan, self._step = find_plan(obs, instruction), 0
             self._instruction = instruction
         step = self._plan.steps[self._step]
+        if step.kind == "turn_on":
+            return self._turn_on(obs, step)
         self._view = self._scene(obs, step)
         if self._table is None:  # the surface everything stands on at the start
             self._table = min(u.bottom for u in self._view.values())
@@ -281,6 +308,57 @@ class LiberoExpert(ScriptedPolicy):
             elif self.phase == "lift" and self._held_dxy is None:
                 self._held_dxy = np.asarray(obs["robot0_eef_pos"], dtype=float)[:2] - held.centre[:2]
         return super().infer(obs, instruction)
+
+    def _turn_on(self, obs: Observation, step: Step) -> np.ndarray:
+        """LIBERO's stove knob (``<stove>_button``: a hinge about world z, on at >= 0.5 rad)
+        is a 7 cm disc whose collision geometry is only its bottom 1.3 cm: close the fingers
+        across it there and turn the wrist by KNOB_TWIST, counter-clockwise (the joint's
+        positive sense), then let go and rise."""
+        c = self.config
+        try:
+            eef = np.asarray(obs["robot0_eef_pos"], dtype=float)
+            r_cur = _quat_xyzw_to_mat(obs["robot0_eef_quat"])
+            knob = np.asarray(obs[f"{step.object}_button_pos"], dtype=float)
+            angle = float(np.asarray(obs[f"{step.object}_button_qpos"], dtype=float).reshape(-1)[0])
+        except KeyError as exc:
+            raise PolicyError(f"scripted expert needs privileged key {exc} (LiberoConfig(privileged=True))") from None
+        if self._table is None:
+            self._table = float(knob[2])
+        self._phase_steps += 1
+        grip_z = knob[2] + KNOB_GRIP_HEIGHT
+        above = np.array([knob[0], knob[1], grip_z + c.approach_height])
+        gripper, target = -1.0, eef.copy()
+        if self.phase == "approach":
+            self._yaw = -KNOB_TWIST / 2
+            target = above if self._phase_steps > 2 else np.array([eef[0], eef[1], max(eef[2], above[2])])
+            if np.linalg.norm(target[:2] - eef[:2]) < c.align_tol and self._reached(eef, target, r_cur, 3 * c.pos_tol):
+                self._next("descend")
+        elif self.phase == "descend":
+            target = np.array([knob[0], knob[1], max(grip_z, eef[2] - c.descend_step)])
+            self._z_hist.append(float(eef[2]))
+            landed = len(self._z_hist) > 6 and abs(self._z_hist[-6] - eef[2]) < 0.001 and eef[2] < grip_z + 0.03
+            if abs(eef[2] - grip_z) < c.pos_tol or landed or self._phase_steps > c.phase_budget:
+                self._next("close")
+        elif self.phase == "close":
+            target, gripper = np.array([knob[0], knob[1], grip_z]), 1.0
+            if self._phase_steps >= c.close_steps:
+                self._next("twist")
+        elif self.phase == "twist":
+            target, gripper = np.array([knob[0], knob[1], grip_z]), 1.0
+            self._yaw = KNOB_TWIST / 2
+            if angle >= KNOB_ON + 0.1 or self._phase_steps > c.phase_budget:
+                self._next("open")
+        elif self.phase == "open":
+            target = np.array([knob[0], knob[1], grip_z])
+            if self._phase_steps >= c.open_steps:
+                self._next("retreat")
+        elif self.phase == "retreat":
+            target = np.array([eef[0], eef[1], eef[2] + 0.05])
+            if self._phase_steps >= 15:
+                self._next("done" if angle >= KNOB_ON else "approach")
+        else:
+            return NOOP_ACTION[None].copy()
+        return self._action(target, eef, r_cur, gripper)
 
     def _scene(self, obs: Observation, step: Step) -> dict[str, Upright]:
         """Every object LIBERO reports (``<name>_to_robot0_eef_pos``) as an upright box; the
@@ -315,6 +393,53 @@ class LiberoExpert(ScriptedPolicy):
     def _grasp_xy(self, opos: np.ndarray) -> np.ndarray:
         xy = np.asarray(opos[:2], dtype=float)
         return xy if self._rim is None else xy + self._rim
+
+    def _hand_clearance(self, yaw: float, obs: Observation, task: Any, held: ObjectSpec,
+                        opos: np.ndarray) -> float:
+        """The hand's room (the tabletop rule), and also the open fingers' own: an object lower
+        than the hand but taller than the fingertips (a ramekin beside a bowl's rim) is pinched
+        with the bowl and carried off, or jams the finger on the way down."""
+        best = super()._hand_clearance(yaw, obs, task, held, opos)
+        c = self.config
+        close = (_rot_z(yaw) @ R_DOWN)[:, 1][:2]
+        perp = np.array([-close[1], close[0]])
+        tips = self._grasp_z(held, opos) - 0.01
+        hand_bottom = self._grasp_z(held, opos) + c.hand_height
+        for spec, p in self._neighbours(obs, task.goal.object):
+            top = p[2] + spec.half_size[2]
+            if top < tips or top >= hand_bottom:
+                continue  # under the fingertips, or already the hand's rule
+            rel = p[:2] - opos[:2]
+            da = max(abs(float(rel @ close)) - FINGER_REACH, 0.0)
+            dp = max(abs(float(rel @ perp)) - FINGER_HALF_WIDTH, 0.0)
+            best = min(best, float(np.hypot(da, dp)) - spec.footprint_radius)
+        # fixtures (a cabinet beside the bowl): their boxes, not circles (a cabinet's circle
+        # would cover half the table)
+        hand = _footprint(opos[:2], close, perp, c.hand_half_length, c.hand_half_width)
+        fingers = _footprint(opos[:2], close, perp, FINGER_REACH, FINGER_HALF_WIDTH)
+        for f in self._fixtures:
+            if f.top < tips:
+                continue  # under the fingertips
+            pts = hand if f.top >= hand_bottom else fingers
+            if _box_distance(opos[None, :2], f) < 0:  # the object is in it (a drawer) or on it
+                if f.top > tips + 0.02:  # walls above the fingertips: keep the fingers off them
+                    best = min(best, -max(_box_distance(p[None], f) for p in fingers))
+                continue
+            best = min(best, _box_distance(pts, f))
+        return best
+
+    def _travel_z(self, eef: np.ndarray, target: np.ndarray) -> float:
+        """Above every fixture the hand would pass on the straight way to the approach point
+        (the hand, 22 cm long, sweeps into a cabinet's side at a bowl's approach height), until
+        the grip site is within 3 cm of it; the last bit is then a short way down."""
+        z = float(target[2])
+        if np.linalg.norm(target[:2] - eef[:2]) < 0.03:
+            return z
+        reach = self.config.hand_half_length + 0.02
+        for f in self._fixtures:
+            if _segment_distance(f.centre[:2], eef[:2], target[:2]) < np.hypot(*f.spec.half_size[:2]) + reach:
+                z = max(z, f.top + self.config.hand_height + 0.03)
+        return z
 
     def _grasp_yaw(self, spec: ObjectSpec, quat: np.ndarray, obs: Observation | None = None,
                    task: Any = None, opos: np.ndarray | None = None) -> float:
