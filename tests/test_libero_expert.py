@@ -170,6 +170,7 @@ def test_scripted_expert_solves_libero_spatial_bowl_on_plate():
     (1, 0, "the ramekin beside the rim: the outer finger pinched it and carried it off"),
     (6, 1, "the cabinet beside the bowl: the 22 cm hand swept into its side on the way"),
     (7, 3, "the bowl on the stove: a wound-up integral pressed the fingers into the stove"),
+    (9, 0, "the bowl on the cabinet: from 10 cm above it the stretched-out arm stalled"),
 ])
 def test_scripted_expert_spatial_cases_that_failed(task, k, why):
     """LIBERO-Spatial layouts the expert once ran out of its 220 steps on, each for a reason."""

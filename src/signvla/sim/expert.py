@@ -247,6 +247,10 @@ class ScriptedPolicy:
         order = [y for _, _, y in scored]
         return order[self.retries % len(order)]
 
+    def _approach_height(self, spec: ObjectSpec, pos: np.ndarray) -> float:
+        """How far above the grasp point the descent starts."""
+        return self.config.approach_height
+
     def _travel_z(self, eef: np.ndarray, target: np.ndarray) -> float:
         """Lowest grip-site height for the approach's way from ``eef`` to ``target`` (the
         tabletop has nothing taller on the way than the approach height already clears)."""
@@ -317,7 +321,7 @@ class ScriptedPolicy:
             if self._phase_steps == 1:  # choose once per approach (a retry may choose again)
                 self._yaw = self._grasp_yaw(held, oquat, obs, task, opos)
             gxy = self._grasp_xy(opos)
-            target = np.array([gxy[0], gxy[1], self._grasp_z(held, opos) + c.approach_height])
+            target = np.array([gxy[0], gxy[1], self._grasp_z(held, opos) + self._approach_height(held, opos)])
             if self._phase_steps < 3:  # first rise, then travel: never sweep low over the table
                 target[2] = max(target[2], eef[2])
             target[2] = max(target[2], self._travel_z(eef, target))

@@ -42,6 +42,8 @@ RIM_DEPTH = 0.02  # ... and this far below its top
 KNOB_GRIP_HEIGHT = 0.008  # metres above the stove knob's origin: the middle of its 1.3 cm collision disc
 KNOB_TWIST = 1.2  # radians the wrist turns with the knob held (LIBERO: on from 0.5 rad)
 KNOB_ON = 0.5  # LIBERO's FlatStove.turn_on threshold (radians)
+HIGH_GRASP = 0.15  # metres above the table: a grasp this high approaches from HIGH_APPROACH
+HIGH_APPROACH = 0.06  # metres above the grasp point
 FINGER_REACH = 0.05  # metres: open fingertips' outer faces from the grip site, along the closing axis
 FINGER_HALF_WIDTH = 0.012  # ... and their half width across it
 
@@ -427,6 +429,12 @@ class LiberoExpert(ScriptedPolicy):
                 continue
             best = min(best, _box_distance(pts, f))
         return best
+
+    def _approach_height(self, spec: ObjectSpec, pos: np.ndarray) -> float:
+        """Lower over an object standing high (a bowl on the cabinet, 25 cm up): at the usual
+        10 cm the arm, reaching up and out, is near full stretch and stalls on the way down."""
+        high = self._grasp_z(spec, pos) - self.table_z > HIGH_GRASP
+        return min(self.config.approach_height, HIGH_APPROACH) if high else self.config.approach_height
 
     def _travel_z(self, eef: np.ndarray, target: np.ndarray) -> float:
         """Above every fixture the hand would pass on the straight way to the approach point
