@@ -1,6 +1,6 @@
 """The scripted expert on real LIBERO: LIBERO's task (its BDDL goal) -> a plan of primitives
-(pick-and-place into / onto, open a drawer, turn on the stove, push), executed by the tabletop
-expert's controller (:class:`signvla.sim.expert.ScriptedPolicy`) with LIBERO's geometry.
+(pick-and-place into / onto, turn on the stove; opening a drawer and pushing are not written
+yet), executed by the tabletop expert's controller (:class:`signvla.sim.expert.ScriptedPolicy`) with LIBERO's geometry.
 
 Everything it knows comes from the observation's privileged keys, which
 :class:`signvla.sim.libero.adapter.LiberoEnv` reads from the MuJoCo model: poses
@@ -35,7 +35,7 @@ SEARCH_ORDER = ("libero_object", "libero_spatial", "libero_goal", "libero_10", "
 
 
 # Region sites an object can be set down on (BDDL "on" targets that are sites, not objects).
-PLACE_REGIONS = ("_cook_region", "_top_side")
+PLACE_REGIONS = ("_cook_region", "_top_side", "wine_rack_1_top_region")  # the rack: set it on top
 PUSH_ONLY = ("plate_1",)  # LIBERO-Goal pushes the plate (too flat to grasp); no push primitive yet
 RIM_INSET = 0.012  # metres: a rim grasp closes this far inside the rim's outer edge
 RIM_DEPTH = 0.02  # ... and this far below its top
@@ -77,7 +77,7 @@ def _box_distance(points: np.ndarray, box: Upright) -> float:
 class Step:
     """One primitive of a plan."""
 
-    kind: str  # "in" | "on" (pick ``object``, release it in/on ``target``) | "open" | "turn_on" | "push"
+    kind: str  # "in" | "on" (pick ``object``, release it in/on ``target``) | "turn_on" (``object``: the stove)
     object: str  # LIBERO instance name (``butter_1``), a drawer's region, or the stove
     target: str | None = None  # body or region site it goes to
 
@@ -122,7 +122,7 @@ def plan_for_goal(goal: tuple[tuple[str, ...], ...], objects: tuple[str, ...]) -
             elif name == "on" and where.endswith(PLACE_REGIONS) and what not in PUSH_ONLY:
                 steps.append(Step("on", what, where))  # a region site: the stove, the cabinet top
             else:
-                return None  # inside drawers, pushing, the rack: not covered yet
+                return None  # inside drawers, pushing: not covered yet
         elif name == "turnon" and len(pred) == 2 and f"{pred[1]}".startswith("flat_stove"):
             steps.append(Step("turn_on", pred[1]))  # the stove's knob: grasp it and twist
         else:
