@@ -31,9 +31,10 @@ def test_goals_map_to_primitives_or_to_none():
     assert plan_for_goal((("On", "wine_bottle_1", "wine_rack_1_top_region"),), objs) == \
         (Step("on", "wine_bottle_1", "wine_rack_1_top_region"),)
     assert plan_for_goal((("TurnOn", "flat_stove_1"),), objs) == (Step("turn_on", "flat_stove_1"),)
-    # not covered yet: drawers, pushing the plate, unknown objects
-    for goal in ((("Open", "wooden_cabinet_1_middle_region"),),
-                 (("On", "plate_1", "main_table_stove_front_region"),),
+    assert plan_for_goal((("Open", "wooden_cabinet_1_middle_region"),), objs) == \
+        (Step("open", "wooden_cabinet_1_middle_region"),)
+    # not covered yet: into a closed drawer, pushing the plate, unknown objects
+    for goal in ((("On", "plate_1", "main_table_stove_front_region"),),
                  (("In", "akita_black_bowl_1", "wooden_cabinet_1_top_region"),),
                  (("On", "ketchup_1", "plate_1"),)):
         assert plan_for_goal(goal, objs) is None, goal
@@ -116,7 +117,7 @@ def test_expert_covers_object_spatial_and_part_of_goal():
     assert all(covered("libero_object", t) for t in range(10))
     assert all(covered("libero_spatial", t) for t in range(10))
     goal = [t for t in range(10) if covered("libero_goal", t)]
-    assert goal == [1, 2, 4, 6, 7, 8, 9]
+    assert goal == [0, 1, 2, 4, 6, 7, 8, 9]
 
 
 @needs_libero
@@ -128,7 +129,7 @@ def test_sim_list_says_which_tasks_the_expert_covers(capsys):
 
     out = json.loads(capsys.readouterr().out)
     flags = [t["scripted_expert"] for t in out["suites"]["libero_goal"]]
-    assert flags == [False, True, True, False, True, False, True, True, True, True]
+    assert flags == [True, True, True, False, True, False, True, True, True, True]
 
 
 # -- episodes ------------------------------------------------------------------------------------
@@ -183,10 +184,12 @@ def test_scripted_expert_spatial_cases_that_failed(task, k, why):
 @needs_libero
 @pytest.mark.sim
 @pytest.mark.slow
-@pytest.mark.parametrize("task,why", [(7, "grasp the knob's disc and twist past LIBERO's 0.5 rad"),
+@pytest.mark.parametrize("task,why", [(0, "the hand turned to point into the cabinet pulls the handle"),
+                                     (7, "grasp the knob's disc and twist past LIBERO's 0.5 rad"),
                                      (9, "the wine bottle set on the rack's top region")])
-def test_scripted_expert_goal_stove_and_rack(task, why):
-    """LIBERO-Goal tasks 7 (turn on the stove) and 9 (the wine bottle on the rack)."""
+def test_scripted_expert_goal_drawer_stove_and_rack(task, why):
+    """LIBERO-Goal tasks 0 (open the middle drawer), 7 (turn on the stove) and 9 (the wine
+    bottle on the rack)."""
     r, _ = _episode("libero_goal", task, 0)
     assert r.success and r.policy_errors == 0, (why, r)
 

@@ -408,10 +408,9 @@ class ScriptedPolicy:
 
     def _action(self, target: np.ndarray, eef: np.ndarray, r_cur: np.ndarray,
                 gripper: float) -> np.ndarray:
-        """The (1, 7) OSC action that moves the grip site to ``target`` at ``self._yaw``."""
+        """The (1, 7) OSC action that moves the grip site to ``target`` at ``_hand_rotation()``."""
         c = self.config
-        r_des = _rot_z(self._yaw) @ R_DOWN
-        rot_err = _log_map(r_des @ r_cur.T)
+        rot_err = _log_map(self._hand_rotation() @ r_cur.T)
         action = np.zeros(7, dtype=np.float32)
         err = target - eef
         # integral term: OSC's impedance leaves a few-mm steady-state error on small deltas
@@ -435,11 +434,14 @@ class ScriptedPolicy:
         self._lift_start = None
         self._next("reopen" if self.retries <= self.config.max_retries else "done")
 
+    def _hand_rotation(self) -> np.ndarray:
+        """The grip site's target orientation: pointing down, turned by the grasp yaw."""
+        return _rot_z(self._yaw) @ R_DOWN
+
     def _reached(self, eef: np.ndarray, target: np.ndarray, r_cur: np.ndarray, tol: float) -> bool:
         if self._phase_steps > self.config.phase_budget:
             return True
-        r_des = _rot_z(self._yaw) @ R_DOWN
-        rot_ok = np.linalg.norm(_log_map(r_des @ r_cur.T)) < 0.08
+        rot_ok = np.linalg.norm(_log_map(self._hand_rotation() @ r_cur.T)) < 0.08
         return bool(np.linalg.norm(target - eef) < tol and rot_ok)
 
     def debug_state(self) -> dict[str, Any]:

@@ -438,11 +438,12 @@ def _samplers(inner: Any) -> list[Any]:
     return out
 
 
-def _subtree_box(model: Any, data: Any, body: int) -> np.ndarray:
+def _subtree_box(model: Any, data: Any, body: int, own: bool = False) -> np.ndarray:
     """Axis-aligned box (xmin, ymin, zmin, xmax, ymax, zmax) of every colliding geom under
-    ``body``, in ``body``'s own frame (MuJoCo's per-geom ``geom_aabb``, corners transformed)."""
+    ``body`` (``own``: of its own geoms only), in ``body``'s own frame (MuJoCo's per-geom
+    ``geom_aabb``, corners transformed)."""
     inside = {body}
-    for b in range(body + 1, model.nbody):  # children come after their parents
+    for b in range(body + 1, model.nbody if not own else body + 1):  # children come after their parents
         if model.body_parentid[b] in inside:
             inside.add(b)
     r_body = data.xmat[body].reshape(3, 3)
@@ -470,7 +471,9 @@ def scene_geometry(env: LiberoEnv) -> dict[str, dict[str, Any]]:
       widths of the scanned meshes, the basket's opening, the cabinet's extent;
     * fixtures, which LIBERO reports no pose for: ``<name>_pos`` / ``_quat`` (x, y, z, w);
     * fixture parts (drawers, the stove's burner and button, ...): ``<part>_pos`` / ``_quat``
-      / ``_bbox`` under the body's MuJoCo name (``wooden_cabinet_1_cabinet_middle``);
+      / ``_bbox`` under the body's MuJoCo name (``wooden_cabinet_1_cabinet_middle``); a part's
+      box is of its own geoms (its child parts slide or turn on their own joints); the
+      fixture's own ``_bbox`` covers all of them as they stood when the environment was built;
     * BDDL region sites (``wooden_cabinet_1_top_side``, ``main_table_stove_front_region``):
       ``<site>_pos`` (world) and ``<site>_size`` (MuJoCo's site size);
     * fixture joints (drawer slides, the stove's button): ``<joint>_qpos`` (1,).
@@ -494,7 +497,9 @@ def scene_geometry(env: LiberoEnv) -> dict[str, dict[str, Any]]:
             for part in range(b + 1, model.nbody):  # the fixture's own bodies
                 pname = mujoco.mj_id2name(model, obj.mjOBJ_BODY, part) or ""
                 if pname.startswith(f"{name}_") and pname != o.root_body:
-                    out[pname] = {"bbox": _subtree_box(model, data, part), "body": part}
+                    # its own geoms: a part's children move on their own joints (a drawer in
+                    # the cabinet's base), so a box around them would hold only at build time
+                    out[pname] = {"bbox": _subtree_box(model, data, part, own=True), "body": part}
     for s in range(model.nsite):
         sname = mujoco.mj_id2name(model, obj.mjOBJ_SITE, s) or ""
         if sname.endswith(("_region", "_side")) and sname not in out:

@@ -39,6 +39,15 @@ PLACE_REGIONS = ("_cook_region", "_top_side", "wine_rack_1_top_region")  # the r
 PUSH_ONLY = ("plate_1",)  # LIBERO-Goal pushes the plate (too flat to grasp); no push primitive yet
 RIM_INSET = 0.012  # metres: a rim grasp closes this far inside the rim's outer edge
 RIM_DEPTH = 0.02  # ... and this far below its top
+# LIBERO's wooden cabinet (assets/articulated_objects/wooden_cabinet.xml): each drawer body's
+# handle bar, in the body's frame (the bar is a collision box without a name of its own, so it is
+# not read from the model), and the slide that opens it (its joint, along the body's y)
+DRAWER_REGIONS = ("_top_region", "_middle_region", "_bottom_region")
+HANDLE_X, HANDLE_Y = -0.00278, -0.10161
+HANDLE_Z = {"top": 0.18393, "middle": 0.11041, "bottom": 0.04114}
+HANDLE_GRIP_OUT = 0.0  # metres in front of the bar's centre where the grip site closes
+DRAWER_PULL_LEAD = 0.04  # metres the pull's target runs ahead of the handle
+DRAWER_OPEN = -0.14  # LIBERO's WoodenCabinet.is_open threshold (metres along the slide)
 KNOB_GRIP_HEIGHT = 0.008  # metres above the stove knob's origin: the middle of its 1.3 cm collision disc
 KNOB_TWIST = 1.2  # radians the wrist turns with the knob held (LIBERO: on from 0.5 rad)
 KNOB_ON = 0.5  # LIBERO's FlatStove.turn_on threshold (radians)
@@ -123,6 +132,8 @@ def plan_for_goal(goal: tuple[tuple[str, ...], ...], objects: tuple[str, ...]) -
                 steps.append(Step("on", what, where))  # a region site: the stove, the cabinet top
             else:
                 return None  # inside drawers, pushing: not covered yet
+        elif name == "open" and len(pred) == 2 and pred[1].endswith(DRAWER_REGIONS):
+            steps.append(Step("open", pred[1]))  # a drawer of LIBERO's wooden cabinet
         elif name == "turnon" and len(pred) == 2 and f"{pred[1]}".startswith("flat_stove"):
             steps.append(Step("turn_on", pred[1]))  # the stove's knob: grasp it and twist
         else:
@@ -271,6 +282,7 @@ class LiberoExpert(ScriptedPolicy):
 
     def _restart(self) -> None:
         super()._restart()
+        self._r_override: np.ndarray | None = None  # a hand orientation other than pointing down
         self._rim: np.ndarray | None = None  # rim grasp: grip point minus object centre (xy)
         self._held_dxy: np.ndarray | None = None  # grip site minus object centre once lifted
         self._start_bottom: float | None = None  # held object's bottom when the step began
@@ -288,8 +300,14 @@ class LiberoExpert(ScriptedPolicy):
             self._plan, self._step = find_plan(obs, instruction), 0
             self._instruction = instruction
         step = self._plan.steps[self._step]
+        if self.phase == "done" and self._step + 1 < len(self._plan.steps):
+            self._step += 1  # the next primitive of the plan (after a drawer is opened)
+            self._restart()
+            step = self._plan.steps[self._step]
         if step.kind == "turn_on":
             return self._turn_on(obs, step)
+        if step.kind == "open":
+            return self._open(obs, step)
         self._view = self._scene(obs, step)
         if self._table is None:  # the surface everything stands on at the start
             self._table = min(u.bottom for u in self._view.values())
@@ -310,6 +328,70 @@ class LiberoExpert(ScriptedPolicy):
             elif self.phase == "lift" and self._held_dxy is None:
                 self._held_dxy = np.asarray(obs["robot0_eef_pos"], dtype=float)[:2] - held.centre[:2]
         return super().infer(obs, instruction)
+
+    def _hand_rotation(self) -> np.ndarray:
+        return self._r_override if self._r_override is not None else super()._hand_rotation()
+
+    def _open(self, obs: Observation, step: Step) -> np.ndarray:
+        """Pull a drawer of LIBERO's wooden cabinet open by its handle. The handles are stacked
+        7 cm apart and stand 2.7 cm off the fronts, so no hand pointing down reaches a lower
+        one: the gripper turns to point into the cabinet, fingers closing vertically, comes in
+        level with the handle from 10 cm in front, closes on the bar and pulls along the
+        drawer's slide until LIBERO counts it open (joint < -0.14 m)."""
+        c = self.config
+        cab, level = step.object[: -len("_region")].rsplit("_", 1)  # wooden_cabinet_1, middle
+        try:
+            eef = np.asarray(obs["robot0_eef_pos"], dtype=float)
+            r_cur = _quat_xyzw_to_mat(obs["robot0_eef_quat"])
+            body = np.asarray(obs[f"{cab}_cabinet_{level}_pos"], dtype=float)
+            r_body = _quat_xyzw_to_mat(obs[f"{cab}_cabinet_{level}_quat"])
+            slide = float(np.asarray(obs[f"{cab}_{level}_level_qpos"], dtype=float).reshape(-1)[0])
+        except KeyError as exc:
+            raise PolicyError(f"scripted expert needs privileged key {exc} (LiberoConfig(privileged=True))") from None
+        handle = body + r_body @ np.array([HANDLE_X, HANDLE_Y, HANDLE_Z[level]])
+        pull = r_body @ np.array([0.0, -1.0, 0.0])
+        pull[2] = 0.0
+        pull /= max(float(np.linalg.norm(pull)), 1e-9)
+        if self._table is None:
+            self._table = float(body[2])
+        into = -pull  # the approach axis: into the cabinet
+        up = np.array([0.0, 0.0, 1.0])
+        self._r_override = np.column_stack([np.cross(up, into), up, into])
+        self._phase_steps += 1
+        front = handle + pull * 0.10
+        gripper, target = -1.0, eef.copy()
+        if self.phase == "approach":  # rise, then come round to the front at handle height
+            if self._phase_steps < 25 and np.linalg.norm(front[:2] - eef[:2]) > 0.05:
+                target = np.array([front[0], front[1], max(front[2], eef[2])])
+            else:
+                target = front
+            if self._reached(eef, front, r_cur, tol=c.pos_tol * 1.5):
+                self._next("insert")
+        elif self.phase == "insert":
+            target = handle + pull * HANDLE_GRIP_OUT
+            target = eef + np.clip(target - eef, -c.descend_step, c.descend_step)
+            if np.linalg.norm(handle + pull * HANDLE_GRIP_OUT - eef) < c.pos_tol or self._phase_steps > c.phase_budget:
+                self._next("close")
+        elif self.phase == "close":
+            target, gripper = handle + pull * HANDLE_GRIP_OUT, 1.0
+            if self._phase_steps >= c.close_steps:
+                self._next("pull")
+        elif self.phase == "pull":
+            gripper = 1.0
+            target = handle + pull * (HANDLE_GRIP_OUT + DRAWER_PULL_LEAD)
+            if slide < DRAWER_OPEN - 0.01 or self._phase_steps > 2 * c.phase_budget:
+                self._next("open")
+        elif self.phase == "open":
+            target = eef.copy()
+            if self._phase_steps >= c.open_steps:
+                self._next("retreat")
+        elif self.phase == "retreat":
+            target = eef + pull * 0.02 + np.array([0.0, 0.0, 0.01])
+            if self._phase_steps >= 15:
+                self._next("done" if slide < DRAWER_OPEN else "approach")
+        else:
+            return NOOP_ACTION[None].copy()
+        return self._action(target, eef, r_cur, gripper)
 
     def _turn_on(self, obs: Observation, step: Step) -> np.ndarray:
         """LIBERO's stove knob (``<stove>_button``: a hinge about world z, on at >= 0.5 rad)
@@ -366,8 +448,12 @@ class LiberoExpert(ScriptedPolicy):
         """Every object LIBERO reports (``<name>_to_robot0_eef_pos``) as an upright box; the
         fixtures and their parts (pose and box, no ``_to_robot0_eef_pos``) in ``_fixtures``."""
         names = [k[: -len("_to_robot0_eef_pos")] for k in obs if k.endswith("_to_robot0_eef_pos")]
-        self._fixtures = [upright(k[:-5], obs) for k in obs if k.endswith("_bbox")
-                          and k[:-5] not in names and f"{k[:-5]}_quat" in obs]
+        bodies = [k[:-5] for k in obs if k.endswith("_bbox") and k[:-5] not in names and f"{k[:-5]}_quat" in obs]
+        # a fixture with parts counts by its parts: its own box is of its build-time shape (a
+        # drawer pulled out since is not in it)
+        roots = [b for b in bodies if not any(b.startswith(f"{o}_") for o in bodies)]
+        stale = {r for r in roots if any(o.startswith(f"{r}_") for o in bodies)}
+        self._fixtures = [upright(b, obs) for b in bodies if b not in stale]
         view = {n: upright(n, obs, "container" if (n == step.target and step.kind == "in") else
                            "surface" if n == step.target else "graspable") for n in names}
         if step.target is not None and step.target not in view:  # a region site
@@ -422,11 +508,11 @@ class LiberoExpert(ScriptedPolicy):
         for f in self._fixtures:
             if f.top < tips:
                 continue  # under the fingertips
-            pts = hand if f.top >= hand_bottom else fingers
-            if _box_distance(opos[None, :2], f) < 0:  # the object is in it (a drawer) or on it
-                if f.top > tips + 0.02:  # walls above the fingertips: keep the fingers off them
+            if _box_distance(opos[None, :2], f) < 0 and f.bottom < opos[2]:  # it stands in or on it
+                if f.top > tips + 0.02:  # walls above the fingertips (a drawer): keep the fingers off them
                     best = min(best, -max(_box_distance(p[None], f) for p in fingers))
                 continue
+            pts = hand if f.top >= hand_bottom else fingers
             best = min(best, _box_distance(pts, f))
         return best
 
