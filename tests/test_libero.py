@@ -425,6 +425,32 @@ def test_init_state_round_trip(object_env):
 
 @needs_libero
 @pytest.mark.sim
+def test_an_episode_is_the_same_whatever_numpy_drew_before():
+    """LIBERO's reset draws a layout from numpy's global generator and then loads the stored
+    state; what the draw left behind changed the episode (LIBERO-Spatial task 4, init state 2:
+    states 0.7 apart after 120 expert steps), so two workers or a resume ran different episodes
+    from the same init state. The draw is now seeded by (suite, task, k)."""
+    from signvla.sim.libero import LiberoConfig, LiberoEnv
+    from signvla.sim.libero.expert import LiberoExpert
+
+    env = LiberoEnv("libero_spatial", 4, LiberoConfig(render=False))
+    try:
+        def episode(seed):
+            np.random.seed(seed)
+            np.random.random(100)  # another caller used the generator before
+            policy, obs = LiberoExpert(), env.reset(2)
+            for t in range(130):
+                a = NOOP if t < 10 else policy.infer(obs, env.task.instruction)[0]
+                obs, *_ = env.step(a)
+            return env.flat_state().copy()
+
+        np.testing.assert_array_equal(episode(1), episode(2))
+    finally:
+        env.close()
+
+
+@needs_libero
+@pytest.mark.sim
 def test_settle_steps_then_no_success(object_env):
     obs = object_env.reset(5)
     start = obs["alphabet_soup_1_pos"].copy()

@@ -174,6 +174,18 @@ def _to_signvla_orientation(img: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(img, dtype=np.uint8)
 
 
+LIBERO_EVAL_SEED = 18  # root of the seeds of the throwaway draw before a fixed init state
+
+
+def libero_eval_seed(suite: str, task_id: int, k: int) -> int:
+    """The seed of the layout LIBERO's reset draws (and discards) before fixed init state
+    ``k``: a function of (suite, task, k) only (see :meth:`LiberoEnv.reset`)."""
+    from signvla.sim.libero import LIBERO_SUITES
+
+    ss = np.random.SeedSequence([LIBERO_EVAL_SEED, LIBERO_SUITES.index(suite), int(task_id), int(k)])
+    return int(ss.generate_state(1)[0])
+
+
 class LiberoEnv:
     """One real LIBERO task; implements :class:`signvla.sim.base.Environment`.
 
@@ -262,7 +274,11 @@ class LiberoEnv:
         seed = seed_of(k) if callable(seed_of) else None
         state = self._init_states[k]  # (a sampled layout is drawn here, the first time)
         if seed is None:
-            self._env.reset()
+            # LIBERO's reset draws a throwaway layout from numpy's global generator before the
+            # stored state replaces it; what it leaves behind (the solver's warm start, the
+            # controller's goal) changes the episode, so the draw is seeded by (suite, task, k):
+            # every process, worker, shard and resume then runs the same episode
+            self.sampled_reset(libero_eval_seed(self._spec.suite, self._spec.task_id, k))
         else:  # fixtures too stand where that layout's draw put them
             self.sampled_reset(seed)
         return self._observation(self._env.set_init_state(state))
