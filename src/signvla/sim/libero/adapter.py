@@ -180,8 +180,6 @@ LIBERO_EVAL_SEED = 18  # root of the seeds of the throwaway draw before a fixed 
 def libero_eval_seed(suite: str, task_id: int, k: int) -> int:
     """The seed of the layout LIBERO's reset draws (and discards) before fixed init state
     ``k``: a function of (suite, task, k) only (see :meth:`LiberoEnv.reset`)."""
-    from signvla.sim.libero import LIBERO_SUITES
-
     ss = np.random.SeedSequence([LIBERO_EVAL_SEED, LIBERO_SUITES.index(suite), int(task_id), int(k)])
     return int(ss.generate_state(1)[0])
 
