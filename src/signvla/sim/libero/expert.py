@@ -231,14 +231,17 @@ class Upright:
         return float(self.centre[2] + self.spec.half_size[2])
 
 
-def upright(name: str, obs: Observation, role: str = "graspable") -> Upright:
-    """The upright box of body ``name`` from its pose and its body-frame box."""
+def _privileged(obs: Observation, *keys: str) -> list[np.ndarray]:
+    """The observation's values under ``keys`` as float arrays (PolicyError naming a missing one)."""
     try:
-        pos = np.asarray(obs[f"{name}_pos"], dtype=float)
-        quat = np.asarray(obs[f"{name}_quat"], dtype=float)
-        box = np.asarray(obs[f"{name}_bbox"], dtype=float)
+        return [np.asarray(obs[k], dtype=float) for k in keys]
     except KeyError as exc:
         raise PolicyError(f"scripted expert needs privileged key {exc} (LiberoConfig(privileged=True))") from None
+
+
+def upright(name: str, obs: Observation, role: str = "graspable") -> Upright:
+    """The upright box of body ``name`` from its pose and its body-frame box."""
+    pos, quat, box = _privileged(obs, f"{name}_pos", f"{name}_quat", f"{name}_bbox")
     r = _quat_xyzw_to_mat(quat)
     lo, hi = box[:3], box[3:]
     half = np.maximum((hi - lo) / 2, 1e-3)
@@ -256,11 +259,7 @@ def upright(name: str, obs: Observation, role: str = "graspable") -> Upright:
 
 def _region(site: str, obs: Observation) -> Upright:
     """A BDDL region site as a flat surface: its centre and MuJoCo size (half extents)."""
-    try:
-        pos = np.asarray(obs[f"{site}_pos"], dtype=float)
-        size = np.asarray(obs[f"{site}_size"], dtype=float)
-    except KeyError as exc:
-        raise PolicyError(f"scripted expert needs privileged key {exc} (LiberoConfig(privileged=True))") from None
+    pos, size = _privileged(obs, f"{site}_pos", f"{site}_size")
     half = (float(size[0]), float(size[1] if len(size) > 1 else size[0]), float(size[2] if len(size) > 2 else 0.001))
     spec = ObjectSpec(name=site, geoms=(Geom("box", half),), half_size=half, role="surface")
     return Upright(spec, pos, np.array([0.0, 0.0, 0.0, 1.0]))
@@ -340,14 +339,10 @@ class LiberoExpert(ScriptedPolicy):
         drawer's slide until LIBERO counts it open (joint < -0.14 m)."""
         c = self.config
         cab, level = step.object[: -len("_region")].rsplit("_", 1)  # wooden_cabinet_1, middle
-        try:
-            eef = np.asarray(obs["robot0_eef_pos"], dtype=float)
-            r_cur = _quat_xyzw_to_mat(obs["robot0_eef_quat"])
-            body = np.asarray(obs[f"{cab}_cabinet_{level}_pos"], dtype=float)
-            r_body = _quat_xyzw_to_mat(obs[f"{cab}_cabinet_{level}_quat"])
-            slide = float(np.asarray(obs[f"{cab}_{level}_level_qpos"], dtype=float).reshape(-1)[0])
-        except KeyError as exc:
-            raise PolicyError(f"scripted expert needs privileged key {exc} (LiberoConfig(privileged=True))") from None
+        eef, quat, body, body_quat, slide = _privileged(
+            obs, "robot0_eef_pos", "robot0_eef_quat", f"{cab}_cabinet_{level}_pos",
+            f"{cab}_cabinet_{level}_quat", f"{cab}_{level}_level_qpos")
+        r_cur, r_body, slide = _quat_xyzw_to_mat(quat), _quat_xyzw_to_mat(body_quat), float(slide.reshape(-1)[0])
         handle = body + r_body @ np.array([HANDLE_X, HANDLE_Y, HANDLE_Z[level]])
         pull = r_body @ np.array([0.0, -1.0, 0.0])
         pull[2] = 0.0
@@ -399,13 +394,9 @@ class LiberoExpert(ScriptedPolicy):
         across it there and turn the wrist by KNOB_TWIST, counter-clockwise (the joint's
         positive sense), then let go and rise."""
         c = self.config
-        try:
-            eef = np.asarray(obs["robot0_eef_pos"], dtype=float)
-            r_cur = _quat_xyzw_to_mat(obs["robot0_eef_quat"])
-            knob = np.asarray(obs[f"{step.object}_button_pos"], dtype=float)
-            angle = float(np.asarray(obs[f"{step.object}_button_qpos"], dtype=float).reshape(-1)[0])
-        except KeyError as exc:
-            raise PolicyError(f"scripted expert needs privileged key {exc} (LiberoConfig(privileged=True))") from None
+        eef, quat, knob, angle = _privileged(obs, "robot0_eef_pos", "robot0_eef_quat",
+                                             f"{step.object}_button_pos", f"{step.object}_button_qpos")
+        r_cur, angle = _quat_xyzw_to_mat(quat), float(angle.reshape(-1)[0])
         if self._table is None:
             self._table = float(knob[2])
         self._phase_steps += 1
