@@ -451,6 +451,20 @@ def test_an_episode_is_the_same_whatever_numpy_drew_before():
 
 @needs_libero
 @pytest.mark.sim
+def test_drawer_handles_and_slides_are_read_from_the_model(goal_env):
+    """Each drawer's handle bar (the colliding geom furthest out along its opening direction)
+    and slide axis, in the drawer's frame: the wooden cabinet's asset puts the bars at
+    (-0.00278, -0.10161, z) with z 0.18393 / 0.11041 / 0.04114 and slides along the body's y."""
+    obs = goal_env.reset(0)
+    for level, z in (("top", 0.18393), ("middle", 0.11041), ("bottom", 0.04114)):
+        part = f"wooden_cabinet_1_cabinet_{level}"
+        np.testing.assert_allclose(obs[f"{part}_handle"], (-0.00278, -0.10161, z), atol=1e-4)
+        np.testing.assert_allclose(obs[f"{part}_slide_axis"], (0.0, 1.0, 0.0), atol=1e-9)
+    assert not any(k.endswith("_handle") for k in obs if "stove" in k)  # parts that do not slide
+
+
+@needs_libero
+@pytest.mark.sim
 def test_settle_steps_then_no_success(object_env):
     obs = object_env.reset(5)
     start = obs["alphabet_soup_1_pos"].copy()

@@ -18,7 +18,8 @@ from signvla.policy.base import Observation, PolicyMetadata
 from signvla.sim.expert import ExpertConfig, ScriptedPolicy
 
 # real LIBERO's privileged geometry the LIBERO expert reads (signvla.sim.libero.adapter)
-LIBERO_PRIVILEGED = ("<object>_bbox?", "<object>_size?", "<object>_qpos?")
+LIBERO_PRIVILEGED = ("<object>_bbox?", "<object>_size?", "<object>_qpos?", "<object>_handle?",
+                     "<object>_slide_axis?")
 
 
 class ScriptedExpert:

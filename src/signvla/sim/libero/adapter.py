@@ -363,6 +363,9 @@ class LiberoEnv:
                 out[f"{name}_size"] = g["size"]
             if "qpos" in g:
                 out[f"{name}_qpos"] = np.array([data.qpos[g["qpos"]]])
+            if "handle" in g:
+                out[f"{name}_handle"] = g["handle"]
+                out[f"{name}_slide_axis"] = g["slide_axis"]
         return out
 
     def render(self, cameras: tuple[str, ...] | None = None,
@@ -476,6 +479,25 @@ def _subtree_box(model: Any, data: Any, body: int, own: bool = False) -> np.ndar
     return np.concatenate([pts.min(0), pts.max(0)])
 
 
+def _handle(model: Any, data: Any, body: int) -> dict[str, np.ndarray]:
+    """A drawer's handle, for a part that slides on its own joint: the centre of its colliding
+    geom furthest out along the opening direction (LIBERO's drawers open towards negative slide
+    values), and the slide's axis, both in the part's frame; {} for parts that do not slide."""
+    import mujoco
+
+    j = int(model.body_jntadr[body])
+    if j < 0 or model.jnt_type[j] != mujoco.mjtJoint.mjJNT_SLIDE:
+        return {}
+    axis = np.asarray(model.jnt_axis[j], dtype=float)
+    r_body, p_body = data.xmat[body].reshape(3, 3), data.xpos[body]
+    centres = [(data.geom_xpos[g] - p_body) @ r_body for g in range(model.ngeom)
+               if model.geom_bodyid[g] == body and (model.geom_contype[g] or model.geom_conaffinity[g])]
+    if not centres:
+        return {}
+    front = min(centres, key=lambda c: float(c @ axis))
+    return {"handle": np.asarray(front, dtype=float), "slide_axis": axis / np.linalg.norm(axis)}
+
+
 def scene_geometry(env: LiberoEnv) -> dict[str, dict[str, Any]]:
     """What a privileged expert needs to know about the scene's shapes, read from the MuJoCo
     model once when the environment is built (LIBERO's own observation has only poses):
@@ -488,6 +510,9 @@ def scene_geometry(env: LiberoEnv) -> dict[str, dict[str, Any]]:
       / ``_bbox`` under the body's MuJoCo name (``wooden_cabinet_1_cabinet_middle``); a part's
       box is of its own geoms (its child parts slide or turn on their own joints); the
       fixture's own ``_bbox`` covers all of them as they stood when the environment was built;
+      a part that slides (a drawer) also has ``<part>_handle`` (its handle bar's centre, the
+      colliding geom furthest out along the opening direction) and ``<part>_slide_axis``, both
+      in the part's frame;
     * BDDL region sites (``wooden_cabinet_1_top_side``, ``main_table_stove_front_region``):
       ``<site>_pos`` (world) and ``<site>_size`` (MuJoCo's site size);
     * fixture joints (drawer slides, the stove's button): ``<joint>_qpos`` (1,).
@@ -514,6 +539,7 @@ def scene_geometry(env: LiberoEnv) -> dict[str, dict[str, Any]]:
                     # its own geoms: a part's children move on their own joints (a drawer in
                     # the cabinet's base), so a box around them would hold only at build time
                     out[pname] = {"bbox": _subtree_box(model, data, part, own=True), "body": part}
+                    out[pname].update(_handle(model, data, part))
     for s in range(model.nsite):
         sname = mujoco.mj_id2name(model, obj.mjOBJ_SITE, s) or ""
         if sname.endswith(("_region", "_side")) and sname not in out:

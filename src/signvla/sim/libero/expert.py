@@ -39,12 +39,7 @@ PLACE_REGIONS = ("_cook_region", "_top_side", "wine_rack_1_top_region")  # the r
 PUSH_ONLY = ("plate_1",)  # LIBERO-Goal pushes the plate (too flat to grasp); no push primitive yet
 RIM_INSET = 0.012  # metres: a rim grasp closes this far inside the rim's outer edge
 RIM_DEPTH = 0.02  # ... and this far below its top
-# LIBERO's wooden cabinet (assets/articulated_objects/wooden_cabinet.xml): each drawer body's
-# handle bar, in the body's frame (the bar is a collision box without a name of its own, so it is
-# not read from the model), and the slide that opens it (its joint, along the body's y)
-DRAWER_REGIONS = ("_top_region", "_middle_region", "_bottom_region")
-HANDLE_X, HANDLE_Y = -0.00278, -0.10161
-HANDLE_Z = {"top": 0.18393, "middle": 0.11041, "bottom": 0.04114}
+DRAWER_REGIONS = ("_top_region", "_middle_region", "_bottom_region")  # LIBERO's wooden cabinet
 HANDLE_GRIP_OUT = 0.0  # metres in front of the bar's centre where the grip site closes
 DRAWER_PULL_LEAD = 0.04  # metres the pull's target runs ahead of the handle
 DRAWER_OPEN = -0.14  # LIBERO's WoodenCabinet.is_open threshold (metres along the slide)
@@ -339,12 +334,13 @@ class LiberoExpert(ScriptedPolicy):
         drawer's slide until LIBERO counts it open (joint < -0.14 m)."""
         c = self.config
         cab, level = step.object[: -len("_region")].rsplit("_", 1)  # wooden_cabinet_1, middle
-        eef, quat, body, body_quat, slide = _privileged(
-            obs, "robot0_eef_pos", "robot0_eef_quat", f"{cab}_cabinet_{level}_pos",
-            f"{cab}_cabinet_{level}_quat", f"{cab}_{level}_level_qpos")
+        part = f"{cab}_cabinet_{level}"
+        eef, quat, body, body_quat, bar, axis, slide = _privileged(
+            obs, "robot0_eef_pos", "robot0_eef_quat", f"{part}_pos", f"{part}_quat",
+            f"{part}_handle", f"{part}_slide_axis", f"{cab}_{level}_level_qpos")
         r_cur, r_body, slide = _quat_xyzw_to_mat(quat), _quat_xyzw_to_mat(body_quat), float(slide.reshape(-1)[0])
-        handle = body + r_body @ np.array([HANDLE_X, HANDLE_Y, HANDLE_Z[level]])
-        pull = r_body @ np.array([0.0, -1.0, 0.0])
+        handle = body + r_body @ bar
+        pull = r_body @ -axis  # LIBERO's drawers open towards negative slide values
         pull[2] = 0.0
         pull /= max(float(np.linalg.norm(pull)), 1e-9)
         if self._table is None:
