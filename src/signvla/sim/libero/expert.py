@@ -1,6 +1,6 @@
 """The scripted expert on real LIBERO: LIBERO's task (its BDDL goal) -> a plan of primitives
-(pick-and-place into / onto, turn on the stove; opening a drawer and pushing are not written
-yet), executed by the tabletop expert's controller (:class:`signvla.sim.expert.ScriptedPolicy`) with LIBERO's geometry.
+(pick-and-place into / onto, open a drawer, turn on the stove; pushing is not written yet),
+executed by the tabletop expert's controller (:class:`signvla.sim.expert.ScriptedPolicy`) with LIBERO's geometry.
 
 Everything it knows comes from the observation's privileged keys, which
 :class:`signvla.sim.libero.adapter.LiberoEnv` reads from the MuJoCo model: poses
@@ -81,7 +81,8 @@ def _box_distance(points: np.ndarray, box: Upright) -> float:
 class Step:
     """One primitive of a plan."""
 
-    kind: str  # "in" | "on" (pick ``object``, release it in/on ``target``) | "turn_on" (``object``: the stove)
+    kind: str  # "in" | "on" (pick ``object``, release it in/on ``target``) | "open" (``object``: a
+    # drawer's region) | "turn_on" (``object``: the stove)
     object: str  # LIBERO instance name (``butter_1``), a drawer's region, or the stove
     target: str | None = None  # body or region site it goes to
 
@@ -126,7 +127,7 @@ def plan_for_goal(goal: tuple[tuple[str, ...], ...], objects: tuple[str, ...]) -
             elif name == "on" and where.endswith(PLACE_REGIONS) and what not in PUSH_ONLY:
                 steps.append(Step("on", what, where))  # a region site: the stove, the cabinet top
             else:
-                return None  # inside drawers, pushing: not covered yet
+                return None  # into a closed drawer, pushing: not covered yet
         elif name == "open" and len(pred) == 2 and pred[1].endswith(DRAWER_REGIONS):
             steps.append(Step("open", pred[1]))  # a drawer of LIBERO's wooden cabinet
         elif name == "turnon" and len(pred) == 2 and f"{pred[1]}".startswith("flat_stove"):
@@ -305,10 +306,6 @@ class LiberoExpert(ScriptedPolicy):
         self._view = self._scene(obs, step)
         if self._table is None:  # the surface everything stands on at the start
             self._table = min(u.bottom for u in self._view.values())
-        if self.phase == "done" and self._step + 1 < len(self._plan.steps):
-            self._step += 1
-            self._restart()
-            return self.infer(obs, instruction)
         if self.phase == "done":
             return NOOP_ACTION[None].copy()
         if self.phase == "approach" and self._phase_steps > 2 * self.config.phase_budget:
@@ -339,10 +336,11 @@ class LiberoExpert(ScriptedPolicy):
             obs, "robot0_eef_pos", "robot0_eef_quat", f"{part}_pos", f"{part}_quat",
             f"{part}_handle", f"{part}_slide_axis", f"{cab}_{level}_level_qpos")
         r_cur, r_body, slide = _quat_xyzw_to_mat(quat), _quat_xyzw_to_mat(body_quat), float(slide.reshape(-1)[0])
-        handle = body + r_body @ bar
         pull = r_body @ -axis  # LIBERO's drawers open towards negative slide values
         pull[2] = 0.0
         pull /= max(float(np.linalg.norm(pull)), 1e-9)
+        handle = body + r_body @ bar
+        grip = handle + pull * HANDLE_GRIP_OUT  # where the grip site closes on the bar
         if self._table is None:
             self._table = float(body[2])
         into = -pull  # the approach axis: into the cabinet
@@ -359,17 +357,16 @@ class LiberoExpert(ScriptedPolicy):
             if self._reached(eef, front, r_cur, tol=c.pos_tol * 1.5):
                 self._next("insert")
         elif self.phase == "insert":
-            target = handle + pull * HANDLE_GRIP_OUT
-            target = eef + np.clip(target - eef, -c.descend_step, c.descend_step)
-            if np.linalg.norm(handle + pull * HANDLE_GRIP_OUT - eef) < c.pos_tol or self._phase_steps > c.phase_budget:
+            target = eef + np.clip(grip - eef, -c.descend_step, c.descend_step)
+            if np.linalg.norm(grip - eef) < c.pos_tol or self._phase_steps > c.phase_budget:
                 self._next("close")
         elif self.phase == "close":
-            target, gripper = handle + pull * HANDLE_GRIP_OUT, 1.0
+            target, gripper = grip, 1.0
             if self._phase_steps >= c.close_steps:
                 self._next("pull")
         elif self.phase == "pull":
             gripper = 1.0
-            target = handle + pull * (HANDLE_GRIP_OUT + DRAWER_PULL_LEAD)
+            target = grip + pull * DRAWER_PULL_LEAD
             if slide < DRAWER_OPEN - 0.01 or self._phase_steps > 2 * c.phase_budget:
                 self._next("open")
         elif self.phase == "open":
