@@ -23,10 +23,12 @@ SOURCES=(
   "avanish|avanishgarg/Code|0d6efae321c30afd4c00e7b3dbbf9cc0d1e0b4d2|dataset|avanish"
   "lobo_a|electronicaddict/Jupyter|ea03316191add6327837008dbc47cde55416d852|MP_Data|lobo_a"
   "lobo_b|electronicaddict/Jupyter|58f09894e3d56864725e2e9cea3b412c6e53b36d|MP_Data|lobo_b"
+  "detectron|Yashwanth-Karumanchi/Detectron--A-user-friendly-sign-language-translator|e13bdb2f5d7e115fb374a55d818f29c8ab5dc1a2|data|detectron"
   # no licence: held-out evaluation only (docs/datasets.md)
   "claira|Claira27/sign_language_action_recognition|bf955b2c615192f2120902d81c6406c83e75f7c4|data|claira"
   "enami|enamilkovicc/sign-language-detection|08c9d3721d8c6cd69e798a4b0d8ade8c20d0ec92|MP_Data|enami"
   "lim|lim747vincent/Real-Time-Sign-Language-Translation-Using-LSTM-and-MediaPipe|9ba6a49db6e36e6cce36a4defb32ab2a2e06a5c1|Data|lim"
+  "arystone|arystone/Sign-Language-Detection|a6b730bd56b13b86f386d49a76674adf8c888c4c|MP_Data|arystone"
 )
 
 gitdir_of() {  # owner/repo commit -> a git dir holding that commit
@@ -75,7 +77,13 @@ convert avanish npy "$REAL/avanish/dataset" --vocab commands+idle \
   --signer-ranges s1:0-29,s2:30-59,s3:60-89,s4:90-119
 convert lobo_a npy "$REAL/lobo_a/MP_Data" --vocab commands+idle
 convert lobo_b npy "$REAL/lobo_b/MP_Data" --vocab commands+idle
+# one signer, half the takes with each hand (126 values: both hands); the letters are held out
+# (a second real fingerspelling signer for the alphabet model), the words train
+convert detectron_letters npy "$REAL/detectron/data" --vocab alphabet
+convert detectron_words npy "$REAL/detectron/data" --vocab commands
 # held-out evaluation signers of YES / NO / STOP (tutorial recordings, no licence)
 convert claira npy "$REAL/claira/data" --vocab commands
 convert enami npy "$REAL/enami/MP_Data" --vocab commands
 convert lim npy "$REAL/lim/Data" --vocab commands
+# a second held-out STOP signer (laptop webcam, hands often at the bottom edge; no licence)
+convert arystone npy "$REAL/arystone/MP_Data" --vocab commands

@@ -209,6 +209,26 @@ def test_mirrored_sequence_features():
     np.testing.assert_allclose(right[PALM_NORMAL], [n[0], -n[1], -n[2]], atol=1e-5)
 
 
+@pytest.mark.parametrize("aspect_size", [(0, 0), (640, 480), (480, 640)])
+def test_mirror_in_feature_space_equals_features_of_the_mirrored_clip(aspect_size):
+    """FeatureSpec.mirror (training mirrors stream windows with it) gives the features of
+    ``seq.mirrored()``, for any aspect, hands missing in some frames (VEL across gaps), and
+    is its own inverse."""
+    rng = np.random.default_rng(3)
+    lm = rng.uniform(0.15, 0.85, (24, 2, 21, 3)).astype(np.float32)
+    lm[..., 2] -= 0.5
+    present = rng.random((24, 2)) > 0.3
+    present[5] = False
+    seq = LandmarkSequence(lm, present, image_size=aspect_size)
+    f = FEATURES_V1.compute(seq)
+    np.testing.assert_allclose(FEATURES_V1.mirror(f), FEATURES_V1.compute(seq.mirrored()),
+                               atol=2e-5)
+    np.testing.assert_allclose(FEATURES_V1.mirror(FEATURES_V1.mirror(f)), f, atol=1e-6)
+    assert not FEATURES_V1.mirror(f)[5].any()  # no hand stays no hand
+    with pytest.raises(InputError, match="544 values per frame"):
+        FEATURES_V1.mirror(f[:, :100])
+
+
 def test_streaming_equals_batch_bit_for_bit():
     rng = np.random.default_rng(3)
     t = 25

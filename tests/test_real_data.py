@@ -9,6 +9,7 @@ docs/datasets.md, "Real public landmark data") into ``$SIGNVLA_REAL_DATA`` (defa
     aslai/        github:borisgraudt/asl-ai's data/raw_gestures (63-value frames, A-Z)
     traduttore/   LETTER_Data and MP_Data of github:traduttore/traduttore-model (126 / 258 values)
     fowl/         MP_Data of github:FowlDeadPool/sign-sentence-net (1662 values)
+    detectron/    data/ of github:Yashwanth-Karumanchi/Detectron--A-user-friendly-sign-language-translator
 
 ``scripts/real_data.sh`` brings all of them in at their pinned commits.
 
@@ -85,6 +86,16 @@ def test_shipped_alphabet_model_meets_the_real_signer_target(tmp_path, capsys):
             AdapterConfig(vocabulary="alphabet", mirrored=True, clip_frames=16))
     r = _evaluate(tmp_path / "ds", "alphabet", capsys)
     assert r["samples"] == 650 and r["top1"] >= 80, r["top_confusions"][:5]
+
+
+def test_shipped_alphabet_model_on_a_second_real_fingerspelling_signer(tmp_path, capsys):
+    """The same target on Detectron's author (MIT; never in any training set of the alphabet
+    model): 780 takes, half signed with each hand (measured 80.00 %; docs/training.md)."""
+    root = need("detectron") / "data"
+    rep = convert("npy", root, tmp_path / "ds", AdapterConfig(vocabulary="alphabet"))
+    assert rep["samples"] == 780 and rep["layouts"] == {"npy-mediapipe-vectors-hands": 780}
+    r = _evaluate(tmp_path / "ds", "alphabet", capsys)
+    assert r["top1"] >= 80, r["top_confusions"][:5]
 
 
 def test_gislr_repo_with_its_csv(tmp_path):

@@ -107,8 +107,11 @@ def test_the_isolated_recipes_are_the_ones_the_shipped_checkpoints_record(name, 
 
     h = _header(name)
     r = EmbeddedRecipe(name, mix_signers=mix)
-    assert get_preset(f"embedded-{name}").with_overrides(threads=r.threads).to_dict() == \
-        h["train_config"]
+    # one of the recipe's seeds (the one with the best validation top-1 when there are several)
+    seed = h["train_config"]["seed"]
+    assert seed in r.seeds
+    assert get_preset(f"embedded-{name}").with_overrides(threads=r.threads,
+                                                         seed=seed).to_dict() == h["train_config"]
     split = list(assign_signer_splits([f"s{i:03d}" for i in range(r.signers)]).values())
     glosses = h["model"]["num_classes"]
     mixed = 1 if mix else 0  # the 3 rendered signers split 1/1/1
@@ -158,6 +161,18 @@ def test_commands_recipe_smoke_writes_a_loadable_checkpoint_and_resumes(tmp_path
     assert r.returncode == 0, r.stderr
     assert "102 kept" in r.stderr and ckpt.stat().st_mtime_ns == stamp
     assert (tmp_path / "copy.pt").read_bytes() == ckpt.read_bytes()
+    # several seeds: each trains (into its own file) and the best validation top-1 is kept
+    r = _signvla("recipe", "commands", "--smoke", "--work", str(work), "--json", "--seeds", "0,3",
+                 "--out", str(tmp_path / "best.pt"))
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert [s["command"].split()[1] for s in res["steps"]] == ["synth", "train", "train"]
+    assert "--seed 3" in res["steps"][2]["command"] and set(res["seeds"]) == {"0", "3"}
+    vals = {int(k): v for k, v in res["seeds"].items()}
+    assert res["seed"] == max(vals, key=lambda k: (vals[k], -k))
+    kept = work / f"commands+idle-s{res['seed']}.pt"
+    assert (tmp_path / "best.pt").read_bytes() == kept.read_bytes()
+    assert read_header(kept)["train_config"]["seed"] == res["seed"]
 
 
 @pytest.mark.slow

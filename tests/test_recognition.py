@@ -202,6 +202,11 @@ def test_augmentation_keeps_masks_and_never_mirrors_lateral_signs():
     np.testing.assert_array_equal(w, to_window(f)[0])
     w, m = augment_clip(f, fm, "CUP", always_mirror, rng, 32, std)
     np.testing.assert_array_equal(w, to_window(fm)[0])
+    # without mirrored landmarks (a window cut from a stream) the features are mirrored
+    w, m = augment_clip(f, None, "CUP", always_mirror, rng, 32, std)
+    np.testing.assert_allclose(w, to_window(fm)[0], atol=2e-5)
+    w, m = augment_clip(f, None, "RIGHT", always_mirror, rng, 32, std)
+    np.testing.assert_array_equal(w, to_window(f)[0])
     for _ in range(30):
         w, m = augment_clip(f, fm, "CUP", AugmentConfig(), rng, 32, std)
         check_mask(m[None], 32)

@@ -144,6 +144,29 @@ class FeatureSpec:
             out[idx, o + VEL.start:o + VEL.stop] = (p[idx] - p[idx - 1]).reshape(-1, 63)
         return out.astype(np.float32)
 
+    def mirror(self, features: np.ndarray) -> np.ndarray:
+        """The features of the mirrored clip, from the features alone.
+
+        Equal (to float32 rounding) to ``compute(seq.mirrored())``: the hands swap slots, x
+        becomes 1 - x, so ABS x -> 1 - x and REL, DIR and VEL x change sign; distances, curls
+        and fingertip-wrist distances stay; the palm normal, a cross product of two mirrored
+        vectors, becomes (n_x, -n_y, -n_z). Training uses it to mirror windows that were cut
+        from streams (no landmarks at hand): a left-handed signer is a mirrored right-handed one.
+        """
+        f = np.asarray(features, np.float32)
+        if f.ndim < 1 or f.shape[-1] != self.dim:
+            raise InputError(f"features must have {self.dim} values per frame, got shape {f.shape}")
+        out = np.concatenate([f[..., PER_HAND:], f[..., :PER_HAND]], axis=-1).copy()
+        for h in range(2):
+            o = h * PER_HAND
+            present = np.abs(out[..., o:o + PER_HAND]).sum(axis=-1) > 0
+            ax = np.arange(o + ABS.start, o + ABS.stop, 3)
+            out[..., ax] = np.where(present[..., None], 1.0 - out[..., ax], 0.0)
+            for part in (REL, DIR, VEL):
+                out[..., np.arange(o + part.start, o + part.stop, 3)] *= -1.0
+            out[..., o + PALM_NORMAL.start + 1:o + PALM_NORMAL.stop] *= -1.0
+        return out + 0.0  # no negative zeros
+
     def stream(self, aspect: float = 1.0) -> FeatureStream:
         return FeatureStream(self, aspect)
 

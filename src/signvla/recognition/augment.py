@@ -3,7 +3,8 @@
 The paper uses Gaussian noise and temporal masking; SignVLA adds what helps signer-independent
 recognition and streaming: mirroring (a left-handed signer looks like a mirrored right-handed
 one; the mirrored clip's features are computed from mirrored landmarks, see
-``LandmarkSequence.mirrored``), random crops (a live 32-frame window often holds only part of a
+``LandmarkSequence.mirrored``, or, for windows cut from streams, mirrored in feature space by
+:meth:`signvla.features.FeatureSpec.mirror`), random crops (a live 32-frame window often holds only part of a
 sign), time warping (signers differ in speed), and scaling/shifting of the absolute positions
 (signers differ in size and in where they stand). Geometric features (REL, DIR, SHAPE) are
 scale- and translation-free by construction, so scaling only touches ABS and VEL.
@@ -19,7 +20,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from signvla.features import ABS, PER_HAND, VEL
+from signvla.features import ABS, FEATURES_V1, PER_HAND, VEL
 from signvla.recognition.sequence import to_window
 
 # Glosses a mirror would turn into another gloss.
@@ -112,6 +113,10 @@ def augment_clip(feats: np.ndarray, mirrored: np.ndarray | None, gloss: str, cfg
     x = feats
     if mirrored is not None and gloss not in NO_MIRROR and rng.random() < cfg.mirror_p:
         x = mirrored
+    elif (mirrored is None and cfg.mirror_p > 0 and gloss not in NO_MIRROR
+          and rng.random() < cfg.mirror_p):
+        # no mirrored landmarks (windows cut from streams): mirror the features themselves
+        x = FEATURES_V1.mirror(feats)
     n = x.shape[0]
     if n > 2 and rng.random() < cfg.crop_p:
         start, stop = crop_range(n, cfg, rng, core)

@@ -57,6 +57,10 @@ REAL_DATA: dict[str, tuple[str, ...]] = {
 #: (signvla.data.synth.variation.NOISE_PRESETS; "mediapipe-flatz": MediaPipe's flat z of camera
 #: video, which lifted the command models on real signers, docs/training.md)
 SYNTH_NOISE: dict[str, str] = {"commands": "mediapipe-flatz", "alphabet": "mediapipe"}
+#: recipe name -> the training seeds it runs; with more than one, the checkpoint with the best
+#: validation top-1 (the training sources' own val splits, never an evaluation signer) is kept:
+#: retrains of the commands model differ by up to 20 points on real signers (docs/training.md)
+TRAIN_SEEDS: dict[str, tuple[int, ...]] = {"commands": (0, 1, 2), "alphabet": (0,)}
 #: default work folders (intermediate data sets, rendered streams, reports, resume files)
 DEFAULT_WORK = {"commands": "runs/embedded", "alphabet": "runs/embedded", "signs": "runs/live4"}
 # The training signers of the live model; 40..43 validate; >= 100 are never used (evaluation).
@@ -93,6 +97,8 @@ class EmbeddedRecipe:
     #   the shipped checkpoint's, REAL_DATA[name]; () trains on synthetic signing only)
     noise: str | None = None  # tracking-noise preset of the synthetic data set (None: the
     #   shipped checkpoint's, SYNTH_NOISE[name])
+    seeds: tuple[int, ...] | None = None  # training seeds; the best validation top-1 is kept
+    #   (None: the shipped checkpoint's, TRAIN_SEEDS[name])
 
     def __post_init__(self) -> None:
         if self.name not in ("commands", "alphabet"):
@@ -102,6 +108,13 @@ class EmbeddedRecipe:
             object.__setattr__(self, "real", REAL_DATA[self.name])
         if self.noise is None:
             object.__setattr__(self, "noise", SYNTH_NOISE[self.name])
+        if self.seeds is None:
+            object.__setattr__(self, "seeds", TRAIN_SEEDS[self.name])
+        object.__setattr__(self, "seeds", tuple(self.seeds))
+        if not self.seeds or any(not isinstance(x, int) or isinstance(x, bool) or x < 0
+                                 for x in self.seeds) or len(set(self.seeds)) != len(self.seeds):
+            raise InputError(f"EmbeddedRecipe.seeds must be distinct integers >= 0, got "
+                             f"{self.seeds!r}")
         from signvla.data.synth.variation import get_noise
 
         try:
@@ -131,7 +144,7 @@ class EmbeddedRecipe:
         """The same steps at tiny sizes: 3 signers, one epoch, no real data (which a fresh
         machine does not have; the rendered steps stay as configured: they render every gloss
         of 3 signers, minutes on a CPU)."""
-        return replace(self, signers=3, epochs=1, real=())
+        return replace(self, signers=3, epochs=1, real=(), seeds=self.seeds[:1])
 
     def check_real(self) -> None:
         check_real_sets(self.real or ())
@@ -210,15 +223,30 @@ def run_embedded(recipe: EmbeddedRecipe, work: str | Path, out: str | Path | Non
         steps += _rendered_set(mix, vocab, recipe.mix_signers, 2, recipe.workers)
         extra = [str(mix)]
     extra += [str(d) for d in recipe.real or ()]  # real public data (MIT; docs/datasets.md)
-    # 2. train (resumes after a kill; a finished run is not retrained)
-    train = ["train", "--data", str(data), *extra, "--out", str(ckpt), "--vocab", vocab,
-             "--preset", f"embedded-{v}", "--threads", str(recipe.threads),
-             "--report", str(work / f"report-{vocab}")]
-    if recipe.epochs is not None:
-        train += ["--epochs", str(recipe.epochs)]
-    steps.append(_run_command(train))
-    summary: dict[str, Any] = {"metrics": steps[-1]["result"].get("metrics"),
-                               "test": _scores(steps[-1]["result"].get("test"))}
+    # 2. train (resumes after a kill; a finished run is not retrained), once per seed; the
+    #    best validation top-1 is kept (ties: the earlier seed)
+    runs: list[tuple[float, int, Path, dict[str, Any]]] = []
+    for seed in recipe.seeds:
+        tag = "" if recipe.seeds == (0,) else f"-s{seed}"
+        path = work / f"{vocab}{tag}.pt"
+        train = ["train", "--data", str(data), *extra, "--out", str(path), "--vocab", vocab,
+                 "--preset", f"embedded-{v}", "--threads", str(recipe.threads),
+                 "--report", str(work / f"report-{vocab}{tag}")]
+        if recipe.epochs is not None:
+            train += ["--epochs", str(recipe.epochs)]
+        if seed:
+            train += ["--seed", str(seed)]
+        steps.append(_run_command(train))
+        res = steps[-1]["result"]
+        runs.append((float((res.get("metrics") or {}).get("val_top1", 0.0)), seed, path, res))
+    best = max(runs, key=lambda r: (r[0], -r[1]))
+    ckpt, res = best[2], best[3]
+    summary: dict[str, Any] = {"metrics": res.get("metrics"), "test": _scores(res.get("test"))}
+    if len(runs) > 1:
+        summary["seeds"] = {str(sd): round(val, 4) for val, sd, _, _ in runs}
+        summary["seed"] = best[1]
+        info(f"kept seed {best[1]} (validation top-1 "
+             f"{', '.join(f'seed {sd}: {val:.4f}' for val, sd, _, _ in runs)})")
     # 3. transfer check: unseen signers (seed 1), rendered, landmarks from the real MediaPipe
     if recipe.check_signers:
         check = work / f"render-check-{vocab}"
@@ -290,6 +318,8 @@ class LiveRecipe:
     real_repeat: int = 1  # how many times each real clip's windows are repeated in training
     real_full_window: bool = False  # also put each real clip at the end of a hand-less full
     #   window (isolated_clip_windows; off: it made the model repeat commits)
+    mirror_p: float = 0.0  # probability that a training window is mirrored (a left-handed
+    #   signer; in feature space, FeatureSpec.mirror; never LEFT/RIGHT)
 
     def __post_init__(self) -> None:
         if self.real is None:
@@ -301,6 +331,8 @@ class LiveRecipe:
         bad = [look for look in self.looks if look not in LOOKS]
         if bad:
             raise InputError(f"unknown look {bad[0]!r}; choose from: {', '.join(LOOKS)}")
+        if not 0.0 <= self.mirror_p <= 1.0:
+            raise InputError(f"LiveRecipe.mirror_p must be in [0, 1], got {self.mirror_p}")
         if not self.lr > 0:
             raise InputError(f"LiveRecipe.lr must be positive, got {self.lr}")
 
@@ -315,7 +347,7 @@ class LiveRecipe:
         from signvla.recognition.train import TrainConfig
 
         # No temporal crops: a window's end is what its label is about.
-        aug = AugmentConfig(crop_p=0.0, mirror_p=0.0, swap_p=0.1, hand_drop_p=0.2)
+        aug = AugmentConfig(crop_p=0.0, mirror_p=self.mirror_p, swap_p=0.1, hand_drop_p=0.2)
         return TrainConfig(hidden=self.hidden, epochs=self.epochs, patience=4, augment=aug,
                            seed=self.seed, lr=self.lr, threads=self.threads)
 
@@ -466,6 +498,10 @@ def add_recipe_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--check-signers", type=int, metavar="N",
                    help="transfer check on rendered clips of N unseen signers (seed 1) read by "
                         "MediaPipe (default 3; 0 skips it; with --smoke default 0)")
+    g.add_argument("--seeds", metavar="S,S,...",
+                   help="training seeds; with several, the best validation top-1 is kept "
+                        "(default: " + "; ".join(f"{n}: {','.join(map(str, sd))}"
+                                                  for n, sd in TRAIN_SEEDS.items()) + ")")
     g = p.add_argument_group("signs only")
     g.add_argument("--init", metavar="CKPT",
                    help="fine-tune from this checkpoint instead of training a fresh model")
@@ -482,7 +518,8 @@ def recipe_from_args(args: argparse.Namespace) -> EmbeddedRecipe | LiveRecipe:
               "real": () if args.no_real else (tuple(args.real) if args.real else None)}
     if name == "signs":
         wrong = [f for f, v in (("--mix-signers", args.mix_signers),
-                                ("--check-signers", args.check_signers)) if v is not None]
+                                ("--check-signers", args.check_signers),
+                                ("--seeds", args.seeds)) if v is not None]
         if wrong:
             raise InputError(f"{wrong[0]} applies to the commands and alphabet recipes, not "
                              f"{name!r}")
@@ -496,8 +533,17 @@ def recipe_from_args(args: argparse.Namespace) -> EmbeddedRecipe | LiveRecipe:
     rec = EmbeddedRecipe(name)
     if args.smoke:
         rec = replace(rec.smoke(), check_signers=0)
-    over = {**common, "mix_signers": args.mix_signers, "check_signers": args.check_signers}
+    over = {**common, "mix_signers": args.mix_signers, "check_signers": args.check_signers,
+            "seeds": None if args.seeds is None else _parse_seeds(args.seeds)}
     return replace(rec, **{k: v for k, v in over.items() if v is not None})
+
+
+def _parse_seeds(text: str) -> tuple[int, ...]:
+    try:
+        seeds = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise InputError(f"--seeds {text!r}: write integers separated by commas, e.g. 0,1,2") from None
+    return seeds
 
 
 def cmd_recipe(args: argparse.Namespace) -> dict[str, Any]:
