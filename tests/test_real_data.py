@@ -10,6 +10,7 @@ docs/datasets.md, "Real public landmark data") into ``$SIGNVLA_REAL_DATA`` (defa
     traduttore/   LETTER_Data and MP_Data of github:traduttore/traduttore-model (126 / 258 values)
     fowl/         MP_Data of github:FowlDeadPool/sign-sentence-net (1662 values)
     detectron/    data/ of github:Yashwanth-Karumanchi/Detectron--A-user-friendly-sign-language-translator
+    claira/, arystone/  STOP signers held out from every model (1662 values)
 
 ``scripts/real_data.sh`` brings all of them in at their pinned commits.
 
@@ -69,13 +70,25 @@ def _evaluate(data: Path, checkpoint: str, capsys) -> dict:
 
 def test_shipped_commands_model_meets_the_real_signer_target(tmp_path, capsys):
     """Issue 18's target on real WLASL signers the model never saw: >= 80 % top-1 over APPLE,
-    BOOK, NO, YES and each >= 70 % (measured 83.87: 5/7, 4/5, 9/9, 8/10; docs/training.md)."""
+    BOOK, NO, YES and each >= 70 % (measured 87.10: 6/7, 4/5, 9/9, 8/10; docs/training.md)."""
     root = need("asl_tester")
     convert("npy", root, tmp_path / "ds", AdapterConfig(vocabulary="APPLE,BOOK,NO,YES"))
     r = _evaluate(tmp_path / "ds", "commands", capsys)
     per = {c["gloss"]: c["accuracy"] for c in r["per_class"] if c["total"]}
     assert r["samples"] == 31 and r["top1"] >= 80, per
     assert set(per) == {"APPLE", "BOOK", "NO", "YES"} and min(per.values()) >= 70, per
+
+
+def test_shipped_commands_model_reads_stop_from_held_out_real_signers(tmp_path, capsys):
+    """STOP, the sign that matters most at the robot, from the two real STOP signers no model
+    trains on (Claira27: 82 of 100, arystone: 18 of 30 when measured; both were read as CREAM
+    or BOX before Detectron's real STOP was in training: 19 and 0)."""
+    got = {}
+    for name, root in (("claira", need("claira") / "data"), ("arystone", need("arystone") / "MP_Data")):
+        convert("npy", root, tmp_path / name, AdapterConfig(vocabulary="STOP,YES"))
+        r = _evaluate(tmp_path / name, "commands", capsys)
+        got[name] = next(c["accuracy"] for c in r["per_class"] if c["gloss"] == "STOP")
+    assert got["claira"] >= 75 and got["arystone"] >= 50, got
 
 
 def test_shipped_alphabet_model_meets_the_real_signer_target(tmp_path, capsys):

@@ -81,7 +81,10 @@ def test_a_recipe_whose_real_data_is_absent_says_how_to_bring_it_in(tmp_path):
     assert r.returncode == 1 and f"real data set {tmp_path / 'nope'} not found" in r.stderr
     assert "Traceback" not in r.stderr and not work.exists()
     assert LiveRecipe().real == REAL_DATA["signs"] and LiveRecipe().smoke().real == ()
-    assert set(REAL_DATA["signs"]) == set(REAL_DATA["commands"] + REAL_DATA["alphabet"])
+    # the live model reads the other recipes' real sets; Detectron's words are not (yet) among
+    # them: the live models trained on them read fewer synthetic test streams (docs/training.md)
+    assert set(REAL_DATA["signs"]) == set(REAL_DATA["commands"] + REAL_DATA["alphabet"]) - {
+        "runs/data/detectron_words"}
 
 
 def test_the_live_recipe_is_the_one_the_shipped_signs_checkpoint_records():

@@ -47,7 +47,7 @@ RECIPES: dict[str, tuple[str, str]] = {
 #: signers is in the real-signer evaluations of that model
 REAL_DATA: dict[str, tuple[str, ...]] = {
     "commands": ("runs/data/trad_words", "runs/data/fowl", "runs/data/avanish",
-                 "runs/data/lobo_a", "runs/data/lobo_b"),
+                 "runs/data/lobo_a", "runs/data/lobo_b", "runs/data/detectron_words"),
     "alphabet": ("runs/data/trad_letters", "runs/data/trad_mpletters"),
     # the live model reads both: its vocabulary is the command signs + A-Z + IDLE
     "signs": ("runs/data/trad_words", "runs/data/fowl", "runs/data/avanish", "runs/data/lobo_a",
