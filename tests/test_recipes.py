@@ -56,6 +56,9 @@ def test_recipe_help_lists_the_recipes_without_heavy_imports():
     (["signs", "--epochs", "0"], "epochs must be a positive int, got 0"),
     (["signs", "--real", "x", "--no-real"], "--real and --no-real exclude each other"),
     (["alphabet", "--real", "x", "--no-real"], "--real and --no-real exclude each other"),
+    (["commands", "--seeds", "0,x"], "--seeds '0,x': write integers separated by commas"),
+    (["commands", "--seeds", "1,1"], "EmbeddedRecipe.seeds must be distinct integers >= 0"),
+    (["signs", "--seeds", "1"], "--seeds applies to the commands and alphabet recipes"),
 ])
 def test_bad_recipe_options_are_one_line_errors(argv, needle):
     r = _signvla("recipe", *argv, "--json", "--smoke", "--work", "unused")
@@ -63,6 +66,17 @@ def test_bad_recipe_options_are_one_line_errors(argv, needle):
     assert json.loads(r.stdout)["ok"] is False
     r = _signvla("recipe", "letters")
     assert r.returncode == 2 and "invalid choice: 'letters'" in r.stderr
+
+
+def test_recipe_configs_name_bad_values():
+    from signvla.errors import InputError
+
+    with pytest.raises(InputError, match=r"LiveRecipe.mirror_p must be in \[0, 1\], got 1.5"):
+        LiveRecipe(mirror_p=1.5)
+    with pytest.raises(InputError, match="EmbeddedRecipe.seeds must be distinct"):
+        EmbeddedRecipe("commands", seeds=())
+    assert EmbeddedRecipe("commands").seeds == (0, 1, 2)
+    assert EmbeddedRecipe("commands").smoke().seeds == (0,)
 
 
 def test_a_recipe_whose_real_data_is_absent_says_how_to_bring_it_in(tmp_path):
