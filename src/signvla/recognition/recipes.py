@@ -210,7 +210,6 @@ def run_embedded(recipe: EmbeddedRecipe, work: str | Path, out: str | Path | Non
     work = Path(work)
     v, vocab = recipe.name, recipe.vocab
     data = work / recipe.synth_dir
-    ckpt = work / f"{vocab}.pt"
     steps: list[dict[str, Any]] = []
     work.mkdir(parents=True, exist_ok=True)
     # 1. landmark-only synthetic data set, signer-disjoint splits (paper-sized by default)
@@ -234,7 +233,7 @@ def run_embedded(recipe: EmbeddedRecipe, work: str | Path, out: str | Path | Non
                  "--report", str(work / f"report-{vocab}{tag}")]
         if recipe.epochs is not None:
             train += ["--epochs", str(recipe.epochs)]
-        if seed:
+        if seed:  # seed 0 is train's default: the one-seed command reads as it always did
             train += ["--seed", str(seed)]
         steps.append(_run_command(train))
         res = steps[-1]["result"]
@@ -540,10 +539,9 @@ def recipe_from_args(args: argparse.Namespace) -> EmbeddedRecipe | LiveRecipe:
 
 def _parse_seeds(text: str) -> tuple[int, ...]:
     try:
-        seeds = tuple(int(x) for x in text.split(","))
+        return tuple(int(x) for x in text.split(","))
     except ValueError:
         raise InputError(f"--seeds {text!r}: write integers separated by commas, e.g. 0,1,2") from None
-    return seeds
 
 
 def cmd_recipe(args: argparse.Namespace) -> dict[str, Any]:
