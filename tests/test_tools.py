@@ -72,3 +72,30 @@ def test_eval_rendered_streams_scores_a_cache_of_streams(tmp_path):
         == len(items)
     # the shipped live model on ground-truth landmarks of held-out signers: mostly right
     assert res["right"] >= len(items) // 2 and res["wrong"] <= 1, r.stdout
+
+
+@pytest.mark.slow
+def test_score_val_streams_counts_commit_errors(tmp_path):
+    """The validation-stream probe on three streams: its error count is the edit distance
+    between what was signed and what was committed, summed, and exact rows have none."""
+    pytest.importorskip("torch", reason="the recognizer needs torch (extra 'torch')")
+    from signvla.language.spelling import edit_distance
+
+    out = tmp_path / "val.json"
+    r = subprocess.run([sys.executable, str(REPO / "tools" / "score_val_streams.py"),
+                        "--checkpoint", "signs", "--streams", "3", "--json", str(out)],
+                       capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    [res] = json.loads(out.read_text())
+    assert res["streams"] == 3 == len(res["rows"])
+    for row in res["rows"]:
+        a, b = row["signed"].split(), row["read"].split()
+        assert row["errors"] == edit_distance(a, b, limit=len(a) + len(b) + 1)
+    assert res["errors"] == sum(row["errors"] for row in res["rows"])
+    assert res["exact"] == sum(row["errors"] == 0 for row in res["rows"])
+    assert res["glosses"] == sum(len(row["signed"].split()) for row in res["rows"])
+    assert f"signs: gloss error rate {res['gloss_error_rate']:.1f} %" in r.stdout
+    r = subprocess.run([sys.executable, str(REPO / "tools" / "score_val_streams.py"),
+                        "--checkpoint", "signs", "--streams", "0"], capture_output=True, text=True,
+                       timeout=120, cwd=tmp_path)
+    assert r.returncode == 2 and "--streams must be >= 1, got 0" in r.stderr

@@ -1,0 +1,100 @@
+#!/usr/bin/env python
+"""Score live recognizers commit by commit on the live recipe's VALIDATION streams: random gloss
+scripts signed by the validation signers (synthetic 40..43, never a test signer), landmark-only
+with MediaPipe-like tracking noise, read through the same SignPipeline the demo uses.
+
+    .venv/bin/python tools/score_val_streams.py --checkpoint signs [--checkpoint other.pt ...]
+
+Why: the live recipe picks its epoch by window-level validation top-1, while what a user gets is
+the committed gloss sequence; the 12 test commands of tests/test_live_model.py and the 11
+rendered streams of tools/eval_rendered_streams.py are too few to rank models that are close
+(docs/training.md, "The live model and real STOP"). Prints, per checkpoint, the gloss error
+rate (Levenshtein distance between script and commits over the script length, in %) and how
+many streams were read exactly. The defaults are the shipped recipe's validation streams
+(``LiveRecipe().val_streams`` of seed ``LiveRecipe().seed + 1``).
+
+A measurement probe, not a command (it imports only signvla's public names); smoke-tested by
+tests/test_tools.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def val_streams(n: int, seed: int, noise: str) -> list[tuple[list[str], object]]:
+    """(script, landmark sequence) of ``n`` validation streams, as the live recipe draws them."""
+    import numpy as np
+
+    from signvla.data.synth import generate_stream
+    from signvla.recognition.recipes import LIVE_VAL_SIGNERS
+    from signvla.recognition.streamdata import random_script
+    from signvla.vocab import get_vocabulary
+
+    vocab = get_vocabulary("signs+idle")
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        signer = LIVE_VAL_SIGNERS[i % len(LIVE_VAL_SIGNERS)]
+        script = random_script(vocab, rng)
+        st = generate_stream(" ".join(script), signer=signer, seed=seed, rep=i, noise=noise)
+        out.append((script, st.truth))
+    return out
+
+
+def score(streams: list, checkpoint: str) -> dict:
+    from signvla.language.session import ControlSession
+    from signvla.language.spelling import edit_distance
+    from signvla.recognition.predict import load_recognizer
+    from signvla.stream.live import SignPipeline
+    from signvla.stream.stabilizer import get_preset
+
+    rec = load_recognizer(checkpoint, threads=1)
+    rows = []
+    for script, seq in streams:
+        pipe = SignPipeline(None, rec, get_preset("live"), ControlSession("object"),
+                            aspect=seq.aspect)
+        pipe.process_sequence(seq)
+        got = [c.gloss for c in pipe.commits]
+        errors = edit_distance(script, got, limit=len(script) + len(got) + 1)
+        rows.append({"signed": " ".join(script), "read": " ".join(got), "errors": errors})
+    glosses = sum(len(r["signed"].split()) for r in rows)
+    errors = sum(r["errors"] for r in rows)
+    return {"checkpoint": checkpoint, "streams": len(rows), "glosses": glosses,
+            "errors": errors, "gloss_error_rate": round(100.0 * errors / max(glosses, 1), 2),
+            "exact": sum(r["errors"] == 0 for r in rows), "rows": rows}
+
+
+def main() -> int:
+    from signvla.recognition.recipes import LiveRecipe
+
+    live = LiveRecipe(real=())
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", action="append", default=[], required=True)
+    ap.add_argument("--streams", type=int, default=live.val_streams,
+                    help="how many validation streams (default: the recipe's, %(default)s)")
+    ap.add_argument("--seed", type=int, default=live.seed + 1,
+                    help="stream seed (default: the shipped recipe's validation seed, %(default)s)")
+    ap.add_argument("--noise", default=live.noise, help="tracking-noise preset (default %(default)s)")
+    ap.add_argument("--json", metavar="FILE", help="also write the scores here")
+    args = ap.parse_args()
+    if args.streams < 1:
+        ap.error(f"--streams must be >= 1, got {args.streams}")
+    streams = val_streams(args.streams, args.seed, args.noise)
+    results = []
+    for ck in args.checkpoint:
+        res = score(streams, ck)
+        results.append(res)
+        print(f"{ck}: gloss error rate {res['gloss_error_rate']:.1f} % ({res['errors']} of "
+              f"{res['glosses']}), exact {res['exact']}/{res['streams']}", flush=True)
+    if args.json:
+        from signvla.files import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps(results, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
