@@ -26,22 +26,12 @@ import sys
 
 def val_streams(n: int, seed: int, noise: str) -> list[tuple[list[str], object]]:
     """(script, landmark sequence) of ``n`` validation streams, as the live recipe draws them."""
-    import numpy as np
-
-    from signvla.data.synth import generate_stream
     from signvla.recognition.recipes import LIVE_VAL_SIGNERS
-    from signvla.recognition.streamdata import random_script
+    from signvla.recognition.streamdata import random_streams
     from signvla.vocab import get_vocabulary
 
-    vocab = get_vocabulary("signs+idle")
-    rng = np.random.default_rng(seed)
-    out = []
-    for i in range(n):
-        signer = LIVE_VAL_SIGNERS[i % len(LIVE_VAL_SIGNERS)]
-        script = random_script(vocab, rng)
-        st = generate_stream(" ".join(script), signer=signer, seed=seed, rep=i, noise=noise)
-        out.append((script, st.truth))
-    return out
+    return [(script, st.truth) for _, script, st in
+            random_streams(get_vocabulary("signs+idle"), n, list(LIVE_VAL_SIGNERS), seed, noise)]
 
 
 def score(streams: list, checkpoint: str) -> dict:

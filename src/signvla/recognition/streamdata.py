@@ -97,21 +97,31 @@ def random_script(vocab: Vocabulary, rng: np.random.Generator, length: tuple[int
     return [str(g) for g in rng.choice(signs, size=n, replace=True)]
 
 
+def random_streams(vocab: Vocabulary, n_streams: int, signers: list[int], seed: int = 0,
+                   noise: str | None = "mediapipe"):
+    """``(signer, script, stream)`` of ``n_streams`` random synthetic streams, signer by signer
+    in turn: the live recipe's training and validation streams (and what a probe scoring them
+    must draw, so it sees exactly those)."""
+    from signvla.data.synth import generate_stream
+
+    rng = np.random.default_rng(seed)
+    for i in range(n_streams):
+        signer = int(signers[i % len(signers)])
+        script = random_script(vocab, rng)
+        yield signer, script, generate_stream(" ".join(script), signer=signer, seed=seed, rep=i,
+                                              noise=noise)
+
+
 def build_stream_clipset(vocab: Vocabulary, n_streams: int, signers: list[int], seed: int = 0,
                          noise: str | None = "mediapipe", spec: FeatureSpec = FEATURES_V1,
                          config: StreamWindowConfig = StreamWindowConfig(),
                          split: str = "train", desc: str = "streams") -> ClipSet:
     """Windows from ``n_streams`` random synthetic streams by the given signers."""
-    from signvla.data.synth import generate_stream
-
-    rng = np.random.default_rng(seed)
     feats: list[np.ndarray] = []
     labels: list[int] = []
     samples: list[Sample] = []
-    for i in progress(range(n_streams), total=n_streams, desc=desc):
-        signer = int(signers[i % len(signers)])
-        script = random_script(vocab, rng)
-        st = generate_stream(" ".join(script), signer=signer, seed=seed, rep=i, noise=noise)
+    for signer, _, st in progress(random_streams(vocab, n_streams, signers, seed, noise),
+                                  total=n_streams, desc=desc):
         f = spec.compute(st.truth)
         w, y = stream_windows(f, st.segments, vocab, config)
         feats += w
