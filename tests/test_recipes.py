@@ -73,6 +73,13 @@ def test_recipe_configs_name_bad_values():
 
     with pytest.raises(InputError, match=r"LiveRecipe.mirror_p must be in \[0, 1\], got 1.5"):
         LiveRecipe(mirror_p=1.5)
+    with pytest.raises(InputError, match=r"LiveRecipe.scale_max must be in \[0, 1\), got 1.0"):
+        LiveRecipe(scale_max=1.0)
+    with pytest.raises(InputError, match="LiveRecipe.shift_max must be >= 0, got -0.1"):
+        LiveRecipe(shift_max=-0.1)
+    # the shipped checkpoint's augmentation (its header's train config) is the default
+    aug = LiveRecipe().train_config().augment
+    assert (aug.scale_max, aug.shift_max) == (0.15, 0.05)
     with pytest.raises(InputError, match="EmbeddedRecipe.seeds must be distinct"):
         EmbeddedRecipe("commands", seeds=())
     assert EmbeddedRecipe("commands").seeds == (0, 1, 2)

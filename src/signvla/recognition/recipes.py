@@ -319,6 +319,10 @@ class LiveRecipe:
     #   window (isolated_clip_windows; off: it made the model repeat commits)
     mirror_p: float = 0.0  # probability that a training window is mirrored (a left-handed
     #   signer; in feature space, FeatureSpec.mirror; never LEFT/RIGHT)
+    scale_max: float = 0.15  # ABS/VEL scaled by up to this about the image centre (camera
+    #   distance; the commands recipe uses 0.4)
+    shift_max: float = 0.05  # ABS x, y shifted by up to this image fraction (where the signer
+    #   stands; the commands recipe uses 0.15)
 
     def __post_init__(self) -> None:
         if self.real is None:
@@ -334,6 +338,10 @@ class LiveRecipe:
             raise InputError(f"LiveRecipe.mirror_p must be in [0, 1], got {self.mirror_p}")
         if not self.lr > 0:
             raise InputError(f"LiveRecipe.lr must be positive, got {self.lr}")
+        if not 0.0 <= self.scale_max < 1.0:
+            raise InputError(f"LiveRecipe.scale_max must be in [0, 1), got {self.scale_max}")
+        if self.shift_max < 0:
+            raise InputError(f"LiveRecipe.shift_max must be >= 0, got {self.shift_max}")
 
     def window_config(self):
         """How training windows are cut from the streams and labelled."""
@@ -346,7 +354,8 @@ class LiveRecipe:
         from signvla.recognition.train import TrainConfig
 
         # No temporal crops: a window's end is what its label is about.
-        aug = AugmentConfig(crop_p=0.0, mirror_p=self.mirror_p, swap_p=0.1, hand_drop_p=0.2)
+        aug = AugmentConfig(crop_p=0.0, mirror_p=self.mirror_p, swap_p=0.1, hand_drop_p=0.2,
+                            scale_max=self.scale_max, shift_max=self.shift_max)
         return TrainConfig(hidden=self.hidden, epochs=self.epochs, patience=4, augment=aug,
                            seed=self.seed, lr=self.lr, threads=self.threads)
 
