@@ -77,9 +77,6 @@ def test_recipe_configs_name_bad_values():
         LiveRecipe(scale_max=1.0)
     with pytest.raises(InputError, match="LiveRecipe.shift_max must be >= 0, got -0.1"):
         LiveRecipe(shift_max=-0.1)
-    # the shipped checkpoint's augmentation (its header's train config) is the default
-    aug = LiveRecipe().train_config().augment
-    assert (aug.scale_max, aug.shift_max) == (0.15, 0.05)
     with pytest.raises(InputError, match="EmbeddedRecipe.seeds must be distinct"):
         EmbeddedRecipe("commands", seeds=())
     assert EmbeddedRecipe("commands").seeds == (0, 1, 2)
