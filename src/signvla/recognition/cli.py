@@ -163,13 +163,11 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> dict[str, Any]:
-    from signvla.recognition.checkpoint import read_header
     from signvla.recognition.data import load_clips, merge_clips, open_dataset
-    from signvla.recognition.predict import resolve_checkpoint
-    from signvla.vocab import Vocabulary
+    from signvla.recognition.predict import checkpoint_vocab, resolve_checkpoint
 
     path = resolve_checkpoint(args.checkpoint)
-    vocab = Vocabulary.from_dict(read_header(path)["vocab"])
+    vocab = checkpoint_vocab(path)
     ds = open_dataset(args.data)
     splits = ("train", "val", "test") if args.split == "all" else (args.split,)
     clips = merge_clips([load_clips(ds, sp, vocab) for sp in splits])

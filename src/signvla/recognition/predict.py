@@ -134,8 +134,9 @@ DEFAULT_CHECKPOINT = "signs"
 def checkpoint_help(default: str | None = DEFAULT_CHECKPOINT) -> str:
     """The ``--checkpoint`` help every command shows: a file or one of the embedded names."""
     names = ", ".join(n for n in EMBEDDED if "+" not in n)
-    text = (f"recognizer: a checkpoint file, or an embedded name ({names}; each also as "
-            f"NAME+idle); signs is the live model (command signs + A-Z + IDLE)")
+    text = (f"recognizer: a checkpoint file (.pt; .json: a mixture of two, docs/training.md), "
+            f"or an embedded name ({names}; each also as NAME+idle); signs is the live model "
+            f"(command signs + A-Z + IDLE)")
     return text + (f" (default {default})" if default else "")
 
 
@@ -159,14 +160,75 @@ def resolve_checkpoint(name_or_path: str | os.PathLike) -> Path:
     return p
 
 
+#: the ``format`` of a mixture file: a JSON manifest naming two checkpoints
+#: (signvla.recognition.mixture), read with json - never unpickled
+MIX_FORMAT = "signvla-recognizer-mix"
+MIX_FORMAT_VERSION = 1
+
+
+def is_mixture(path: str | os.PathLike) -> bool:
+    return Path(path).suffix.lower() == ".json"
+
+
+def read_mixture(path: str | os.PathLike) -> dict:
+    """A mixture manifest, checked: ``{"format", "format_version", "gate", "expert", "rule"}``;
+    ``gate`` and ``expert`` are embedded names or checkpoint paths relative to the manifest."""
+    import json
+
+    from signvla.recognition.mixture import RULES
+
+    p = Path(path)
+    try:
+        m = json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"cannot read recognizer mixture {p}: {exc}") from None
+    if not isinstance(m, dict) or m.get("format") != MIX_FORMAT:
+        raise InputError(f"{p} is not a SignVLA recognizer mixture (a .json checkpoint must "
+                         f"have \"format\": \"{MIX_FORMAT}\")")
+    if m.get("format_version") != MIX_FORMAT_VERSION:
+        raise InputError(f"{p} has mixture format version {m.get('format_version')!r}; this "
+                         f"SignVLA reads version {MIX_FORMAT_VERSION}")
+    for key in ("gate", "expert"):
+        if not isinstance(m.get(key), str) or not m[key]:
+            raise InputError(f"{p}: {key!r} must name a checkpoint (an embedded name or a path)")
+        if is_mixture(EMBEDDED.get(m[key], m[key])):
+            raise InputError(f"{p}: {key!r} names the mixture {m[key]!r}; it must be one model "
+                             f"(a .pt checkpoint or an embedded name)")
+        if m[key] not in EMBEDDED:
+            m[key] = os.fspath(p.parent / m[key])
+    if m.get("rule", "mass") not in RULES:
+        raise InputError(f"{p}: unknown rule {m.get('rule')!r}; choose one of: {', '.join(RULES)}")
+    return m
+
+
+def checkpoint_vocab(name_or_path: str | os.PathLike) -> Vocabulary:
+    """The class order of a checkpoint or mixture, without building a model."""
+    from signvla.recognition.checkpoint import read_header
+
+    path = resolve_checkpoint(name_or_path)
+    if is_mixture(path):
+        path = resolve_checkpoint(read_mixture(path)["gate"])
+    return Vocabulary.from_dict(read_header(path)["vocab"])
+
+
 def load_recognizer(name_or_path: str | os.PathLike = "commands", spec: FeatureSpec = FEATURES_V1,
                     threads: int | None = None) -> TorchRecognizer:
     """Load a recognizer from a checkpoint file or an embedded name, checking the feature spec.
 
+    A ``.json`` file is a mixture of two checkpoints (:mod:`signvla.recognition.mixture`).
     ``threads`` sets torch's intra-op threads (1 is fastest for one window at batch 1)."""
     from signvla.recognition.checkpoint import load_checkpoint
 
     path = resolve_checkpoint(name_or_path)
+    if is_mixture(path):
+        from signvla.recognition.mixture import MixtureRecognizer
+
+        m = read_mixture(path)
+        gate = load_recognizer(m["gate"], spec, threads)
+        expert = load_recognizer(m["expert"], spec, threads)
+        return MixtureRecognizer(gate, expert, m.get("rule", "mass"), path=path,
+                                 meta={"mixture": m, **gate.meta},
+                                 expert_temperature=m.get("expert_temperature", 1.0))  # type: ignore[return-value]
     ck = load_checkpoint(path, spec=spec)
     if threads is not None:
         require("torch").set_num_threads(max(1, int(threads)))
@@ -206,5 +268,6 @@ def load_clip(path: str | os.PathLike, extractor: str = "hands",
         ex.close()
 
 
-__all__ = ["DEFAULT_CHECKPOINT", "EMBEDDED", "checkpoint_help", "Recognizer", "TorchRecognizer", "embedded_dir", "load_clip",
+__all__ = ["DEFAULT_CHECKPOINT", "EMBEDDED", "MIX_FORMAT", "checkpoint_help", "checkpoint_vocab",
+           "is_mixture", "read_mixture", "Recognizer", "TorchRecognizer", "embedded_dir", "load_clip",
            "load_recognizer", "resolve_checkpoint"]
