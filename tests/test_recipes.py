@@ -77,6 +77,10 @@ def test_recipe_configs_name_bad_values():
         LiveRecipe(scale_max=1.0)
     with pytest.raises(InputError, match="LiveRecipe.shift_max must be >= 0, got -0.1"):
         LiveRecipe(shift_max=-0.1)
+    with pytest.raises(InputError, match="LiveRecipe.during must be one of skip, idle, got 'x'"):
+        LiveRecipe(during="x")
+    assert LiveRecipe(during="idle").data_id(2).endswith("-during-idle")
+    assert "during" not in LiveRecipe().data_id(2)  # the shipped checkpoint's id is unchanged
     with pytest.raises(InputError, match="EmbeddedRecipe.seeds must be distinct"):
         EmbeddedRecipe("commands", seeds=())
     assert EmbeddedRecipe("commands").seeds == (0, 1, 2)
@@ -110,7 +114,9 @@ def test_the_live_recipe_is_the_one_the_shipped_signs_checkpoint_records():
     r = LiveRecipe()
     assert r.data_id(len(r.mp_dirs("w"))) == h["data_id"]  # 300/40 streams, seed 0, 6 folders x2
     assert r.train_config().to_dict() == h["train_config"]  # epochs, lr, augmentation, patience
-    assert json.loads(json.dumps(r.window_config().__dict__)) == h["window_labels"]
+    # (the shipped header predates StreamWindowConfig.during: its windows were the default, skip)
+    assert json.loads(json.dumps(r.window_config().__dict__)) == {"during": "skip",
+                                                                   **h["window_labels"]}
     assert r.streams == h["streams"] and r.noise == h["noise"]
     assert h["real_data"] == list(r.real)  # the real isolated clips it also trained on
     assert [d.name for d in r.mp_dirs("w")] == ["lensA", "lensB", "lensL",

@@ -22,6 +22,18 @@ def test_labels_by_frame():
     assert lab[73:] == [IDLE] * 7
 
 
+def test_windows_during_a_sign_can_be_idle_instead_of_left_out():
+    """during="idle" (the live mixture's command expert): a window that ends while the sign
+    still goes on is IDLE, everything else as before."""
+    skip = window_labels(SEGS, 80, StreamWindowConfig())
+    idle = window_labels(SEGS, 80, StreamWindowConfig(during="idle"))
+    assert idle[10:28] == [IDLE] * 18 and idle[45:63] == [IDLE] * 18
+    assert [b if a is None else a for a, b in zip(skip, idle, strict=True)] == idle
+    assert [a for a in idle if a not in (IDLE, None)] == [a for a in skip if a not in (IDLE, None)]
+    with pytest.raises(ValueError, match="during must be one of skip, idle, got 'never'"):
+        StreamWindowConfig(during="never")
+
+
 def test_a_window_must_hold_most_of_the_sign():
     long_sign = [{"gloss": "CUP", "start": 0, "end": 59}]  # 60 frames: a 32-window never holds 70 %
     assert set(window_labels(long_sign, 70, StreamWindowConfig())) <= {None, IDLE}

@@ -323,6 +323,8 @@ class LiveRecipe:
     #   distance; the commands recipe uses 0.4)
     shift_max: float = 0.05  # ABS x, y shifted by up to this image fraction (where the signer
     #   stands; the commands recipe uses 0.15)
+    during: str = "skip"  # windows ending while a sign goes on: left out ("skip") or IDLE
+    #   ("idle": the command expert of the live mixture; StreamWindowConfig.during)
 
     def __post_init__(self) -> None:
         if self.real is None:
@@ -342,12 +344,17 @@ class LiveRecipe:
             raise InputError(f"LiveRecipe.scale_max must be in [0, 1), got {self.scale_max}")
         if self.shift_max < 0:
             raise InputError(f"LiveRecipe.shift_max must be >= 0, got {self.shift_max}")
+        from signvla.recognition.streamdata import DURING
+
+        if self.during not in DURING:
+            raise InputError(f"LiveRecipe.during must be one of {', '.join(DURING)}, got "
+                             f"{self.during!r}")
 
     def window_config(self):
         """How training windows are cut from the streams and labelled."""
         from signvla.recognition.streamdata import StreamWindowConfig
 
-        return StreamWindowConfig(idle_stride=6, sign_stride=2)
+        return StreamWindowConfig(idle_stride=6, sign_stride=2, during=self.during)
 
     def train_config(self):
         from signvla.recognition.augment import AugmentConfig
@@ -365,8 +372,9 @@ class LiveRecipe:
         checkpoint's id and old resume files still match."""
         real = (f"-real{len(self.real)}x{self.real_repeat}{'f' if self.real_full_window else ''}"
                 if self.real else "")
+        during = "" if self.during == "skip" else f"-during-{self.during}"
         return (f"live-{self.vocab}-{self.streams}-{self.val_streams}-{self.seed}-{self.noise}"
-                f"-mp{n_mp_dirs}x{self.mp_repeat}-mpval0{real}")
+                f"-mp{n_mp_dirs}x{self.mp_repeat}-mpval0{real}{during}")
 
     def mp_dirs(self, work: str | Path) -> list[Path]:
         """The rendered-stream folders, look by look (lensA lensB lensL sharpA ...)."""

@@ -26,6 +26,9 @@ from signvla.recognition.data import ClipSet
 from signvla.recognition.sequence import WINDOW
 from signvla.vocab import IDLE, Vocabulary
 
+#: what :class:`StreamWindowConfig` ``during`` may be
+DURING = ("skip", "idle")
+
 
 @dataclass(frozen=True)
 class StreamWindowConfig:
@@ -37,8 +40,14 @@ class StreamWindowConfig:
     min_cover: float = 0.7  # the window must hold at least this fraction of the sign's frames
     idle_stride: int = 3  # keep every n-th IDLE window (they outnumber sign windows)
     sign_stride: int = 1  # keep every n-th sign window
+    during: str = "skip"  # windows that end while a sign is still going on: "skip" (left out:
+    #   neither answer is right there) or "idle" (IDLE: not yet a sign to commit; for a command
+    #   expert in a mixture, whose IDLE vetoes the gate's mass there, signvla.recognition.mixture)
 
     def __post_init__(self) -> None:
+        if self.during not in DURING:
+            raise ValueError(f"StreamWindowConfig.during must be one of {', '.join(DURING)}, "
+                             f"got {self.during!r}")
         for name in ("window", "idle_stride", "sign_stride"):
             if getattr(self, name) < 1:
                 raise ValueError(f"StreamWindowConfig.{name} must be >= 1, got {getattr(self, name)}")
@@ -57,8 +66,8 @@ def window_labels(segments: list[dict], n_frames: int,
     for s in signs:
         a, b = int(s["start"]), int(s["end"])
         for e in range(a, min(n_frames, b + config.after + 1)):
-            if e < b - config.before:
-                labels[e] = None  # the sign is still going on
+            if e < b - config.before:  # the sign is still going on
+                labels[e] = IDLE if config.during == "idle" else None
                 continue
             w0 = e - config.window + 1
             covered = (min(b, e) - max(a, w0) + 1) / max(1, b - a + 1)
