@@ -99,3 +99,30 @@ def test_score_val_streams_counts_commit_errors(tmp_path):
                         "--checkpoint", "signs", "--streams", "0"], capture_output=True, text=True,
                        timeout=120, cwd=tmp_path)
     assert r.returncode == 2 and "--streams must be >= 1, got 0" in r.stderr
+
+
+def test_score_real_streams_commits_synthetic_isolated_clips(tmp_path):
+    """The real-clips-as-a-stream probe on a tiny SYNTHETIC set (3 signers x 33 signs, one take
+    each): the shipped live model commits nearly every clean isolated sign (99 of 99 when
+    written), the counts add up, and a folder without splits.csv is refused before any work."""
+    pytest.importorskip("torch", reason="the recognizer needs torch (extra 'torch')")
+    data = tmp_path / "syn"
+    r = subprocess.run([sys.executable, "-m", "signvla.cli", "synth", "--out", str(data),
+                        "--vocab", "commands", "--signers", "3", "--reps", "1", "-q"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "rs.json"
+    r = subprocess.run([sys.executable, str(REPO / "tools" / "score_real_streams.py"), "--data",
+                        str(data), "--checkpoint", "signs", "--json", str(out)],
+                       capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    [res] = json.loads(out.read_text())
+    per = res["sets"][str(data)]
+    assert len(per) == 33 and sum(v["clips"] for v in per.values()) == 99
+    assert all(v["only"] <= v["committed"] <= v["clips"] for v in per.values())
+    assert sum(v["committed"] for v in per.values()) >= 90, per
+    assert f"signs on {data}: committed" in r.stdout
+    r = subprocess.run([sys.executable, str(REPO / "tools" / "score_real_streams.py"), "--data",
+                        str(tmp_path / "none"), "--checkpoint", "signs"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "no splits.csv there" in r.stderr
