@@ -22,6 +22,7 @@ from signvla.errors import InputError
 
 #: how the gate's command mass is split (see :func:`combine`)
 RULES = ("poe", "mass", "mass_idle", "top")
+DEFAULT_RULE = "mass"  # a manifest without "rule" means this
 
 
 def _group_indices(gate_vocab, expert_vocab) -> tuple[np.ndarray, np.ndarray, int | None, int | None]:
@@ -41,7 +42,7 @@ def _group_indices(gate_vocab, expert_vocab) -> tuple[np.ndarray, np.ndarray, in
 
 
 def combine(p: np.ndarray, q: np.ndarray, gi: np.ndarray, ei: np.ndarray,
-            g_idle: int | None, e_idle: int | None, rule: str = "mass") -> np.ndarray:
+            g_idle: int | None, e_idle: int | None, rule: str = DEFAULT_RULE) -> np.ndarray:
     """(B, C_gate) probabilities from the gate's ``p`` (B, C_gate) and the expert's ``q``.
 
     * ``poe``: the gate's mass on the expert's glosses, split among them in proportion to the
@@ -112,7 +113,7 @@ class MixtureRecognizer:
     """A :class:`signvla.recognition.predict.Recognizer` over the gate's vocabulary from a gate
     and an expert recognizer (same window length and features)."""
 
-    def __init__(self, gate: Any, expert: Any, rule: str = "mass", path: Any = None,
+    def __init__(self, gate: Any, expert: Any, rule: str = DEFAULT_RULE, path: Any = None,
                  meta: dict | None = None, expert_temperature: float = 1.0) -> None:
         if rule not in RULES:
             raise InputError(f"unknown mixture rule {rule!r}; choose one of: {', '.join(RULES)}")

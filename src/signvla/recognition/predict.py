@@ -175,7 +175,7 @@ def read_mixture(path: str | os.PathLike) -> dict:
     ``gate`` and ``expert`` are embedded names or checkpoint paths relative to the manifest."""
     import json
 
-    from signvla.recognition.mixture import RULES
+    from signvla.recognition.mixture import DEFAULT_RULE, RULES
 
     p = Path(path)
     try:
@@ -196,8 +196,10 @@ def read_mixture(path: str | os.PathLike) -> dict:
                              f"(a .pt checkpoint or an embedded name)")
         if m[key] not in EMBEDDED:
             m[key] = os.fspath(p.parent / m[key])
-    if m.get("rule", "mass") not in RULES:
-        raise InputError(f"{p}: unknown rule {m.get('rule')!r}; choose one of: {', '.join(RULES)}")
+    m.setdefault("rule", DEFAULT_RULE)
+    m.setdefault("expert_temperature", 1.0)
+    if m["rule"] not in RULES:
+        raise InputError(f"{p}: unknown rule {m['rule']!r}; choose one of: {', '.join(RULES)}")
     return m
 
 
@@ -226,9 +228,9 @@ def load_recognizer(name_or_path: str | os.PathLike = "commands", spec: FeatureS
         m = read_mixture(path)
         gate = load_recognizer(m["gate"], spec, threads)
         expert = load_recognizer(m["expert"], spec, threads)
-        return MixtureRecognizer(gate, expert, m.get("rule", "mass"), path=path,
+        return MixtureRecognizer(gate, expert, m["rule"], path=path,
                                  meta={"mixture": m, **gate.meta},
-                                 expert_temperature=m.get("expert_temperature", 1.0))  # type: ignore[return-value]
+                                 expert_temperature=m["expert_temperature"])  # type: ignore[return-value]
     ck = load_checkpoint(path, spec=spec)
     if threads is not None:
         require("torch").set_num_threads(max(1, int(threads)))
