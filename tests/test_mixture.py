@@ -43,7 +43,7 @@ def test_every_rule_gives_distributions_and_keeps_the_letters(rule):
     letters = [i for i, g in enumerate(GATE.glosses) if len(g) == 1]
     assert len(letters) == 26
     np.testing.assert_allclose(out[:, letters], p[:, letters], atol=1e-6)
-    if rule in ("mass", "poe"):  # the gate's command mass and IDLE are kept
+    if rule in ("mass", "poe", "rank"):  # the gate's command mass and IDLE are kept
         np.testing.assert_allclose(out[:, gi].sum(axis=1), p[:, gi].sum(axis=1), atol=1e-5)
         np.testing.assert_allclose(out[:, g_idle], p[:, g_idle], atol=1e-6)
     if rule == "mass_idle":  # command mass + IDLE kept; the expert's IDLE share moved to IDLE
@@ -65,6 +65,29 @@ def test_mass_ranks_the_commands_as_the_expert_does_and_poe_with_a_flat_expert_i
     cmd = np.isin(p.argmax(axis=1), gi)
     np.testing.assert_allclose(top[~cmd], p[~cmd], atol=1e-6)
     np.testing.assert_allclose(top[cmd], out[cmd], atol=1e-6)
+
+
+def test_rank_keeps_the_gates_values_and_orders_them_as_poe_does():
+    """``rank`` moves the gate's own command probabilities between glosses: each window's
+    sorted values, so its top probability and whether a command, a letter or IDLE wins, are the
+    gate's; the winning command is ``poe``'s (ties: the stable order)."""
+    rng = np.random.default_rng(4)
+    p, q = _random(64, len(GATE), rng), _random(64, len(EXPERT), rng)
+    gi, ei, g_idle, e_idle = _indices()
+    out = combine(p, q, gi, ei, g_idle, e_idle, "rank")
+    np.testing.assert_allclose(np.sort(out, axis=1), np.sort(p, axis=1), atol=1e-6)
+    np.testing.assert_allclose(out.max(axis=1), p.max(axis=1), atol=1e-6)
+    kind = lambda a: np.isin(a.argmax(axis=1), gi)  # noqa: E731
+    np.testing.assert_array_equal(kind(out), kind(p))
+    poe = combine(p, q, gi, ei, g_idle, e_idle, "poe")
+    np.testing.assert_array_equal(np.argsort(-out[:, gi], axis=1, kind="stable"),
+                                  np.argsort(-poe[:, gi], axis=1, kind="stable"))
+    # a flat expert leaves the gate as it is; an expert that agrees with the gate too
+    flat = np.full_like(q, 1.0 / q.shape[1])
+    np.testing.assert_allclose(combine(p, flat, gi, ei, g_idle, e_idle, "rank"), p, atol=1e-6)
+    same = np.zeros_like(q)
+    same[:, ei] = p[:, gi]
+    np.testing.assert_allclose(combine(p, same, gi, ei, g_idle, e_idle, "rank"), p, atol=1e-6)
 
 
 def _checkpoint(path, vocab, seed: int):
@@ -124,7 +147,7 @@ def test_manifest_loads_with_paths_relative_to_it_and_temperature_sharpens(mixdi
 @pytest.mark.parametrize("fields,message", [
     ({"format": "other"}, "is not a SignVLA recognizer mixture"),
     ({"format_version": 7}, "mixture format version 7"),
-    ({"rule": "vote"}, "unknown rule 'vote'; choose one of: poe, mass, mass_idle, top"),
+    ({"rule": "vote"}, "unknown rule 'vote'; choose one of: poe, mass, mass_idle, top, rank"),
     ({"gate": ""}, "'gate' must name a checkpoint"),
     ({"expert": "nowhere.pt"}, "checkpoint not found"),
     ({"gate": "expert.pt", "expert": "gate.pt"}, "are not in the gate's vocabulary"),

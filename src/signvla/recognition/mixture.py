@@ -21,7 +21,7 @@ import numpy as np
 from signvla.errors import InputError
 
 #: how the gate's command mass is split (see :func:`combine`)
-RULES = ("poe", "mass", "mass_idle", "top")
+RULES = ("poe", "mass", "mass_idle", "top", "rank")
 DEFAULT_RULE = "mass"  # a manifest without "rule" means this
 
 
@@ -53,7 +53,12 @@ def combine(p: np.ndarray, q: np.ndarray, gi: np.ndarray, ei: np.ndarray,
     * ``mass_idle``: the same, but the expert's IDLE share of that mass goes to IDLE (the
       expert can veto a window it does not read as a sign);
     * ``top``: ``mass``, only on windows whose gate argmax is one of the expert's glosses;
-      other windows keep the gate's probabilities.
+      other windows keep the gate's probabilities;
+    * ``rank``: the gate's own probabilities on the expert's glosses, handed out again in the
+      order of ``poe``'s (the best-ranked gloss gets the gate's largest value, and so on): every
+      window keeps the gate's sorted probabilities, so *when* a command sign wins (against IDLE
+      or a letter, and for how many frames) is the gate's alone, and only *which* command is
+      the mixture's.
     Rows still sum to 1."""
     if rule not in RULES:
         raise InputError(f"unknown mixture rule {rule!r}; choose one of: {', '.join(RULES)}")
@@ -67,8 +72,14 @@ def combine(p: np.ndarray, q: np.ndarray, gi: np.ndarray, ei: np.ndarray,
         out[:, g_idle] += mass[:, 0] * q[:, e_idle]
         out /= out.sum(axis=1, keepdims=True)
         return out.astype(np.float32)
-    if rule == "poe":
+    if rule in ("poe", "rank"):
         qe = qe * p[:, gi]
+    if rule == "rank":
+        sub = np.empty_like(qe)
+        np.put_along_axis(sub, np.argsort(-qe, axis=1, kind="stable"),
+                          -np.sort(-p[:, gi], axis=1), axis=1)
+        out[:, gi] = sub
+        return out.astype(np.float32)
     share = mass * qe / np.maximum(qe.sum(axis=1, keepdims=True), 1e-12)
     if rule == "top":
         rows = np.flatnonzero(np.isin(p.argmax(axis=1), gi))
