@@ -31,10 +31,13 @@ from signvla.recognition.checkpoint import (  # noqa: E402
     save_checkpoint,
 )
 from signvla.recognition.data import (  # noqa: E402
+    ClipSet,
     load_clips,
+    merge_clips,
     open_dataset,
     resolve_vocab,
     sign_core,
+    with_domain,
 )
 from signvla.recognition.evaluate import (  # noqa: E402
     confusion_matrix,
@@ -51,7 +54,14 @@ from signvla.recognition.predict import (  # noqa: E402
 )
 from signvla.recognition.sequence import check_mask, resample_indices, to_window  # noqa: E402
 from signvla.recognition.toydata import toy_clip, write_toy_dataset  # noqa: E402
-from signvla.recognition.train import TrainConfig, fit, get_preset, resume_path  # noqa: E402
+from signvla.recognition.train import (  # noqa: E402
+    TrainConfig,
+    domain_offsets,
+    fit,
+    get_preset,
+    resume_path,
+    run_fingerprint,
+)
 from signvla.vocab import COMMAND_SIGNS, Vocabulary, get_vocabulary  # noqa: E402
 
 GLOSSES4 = ("BALL", "CUP", "LEFT", "RIGHT")
@@ -467,6 +477,65 @@ def test_fine_tuning_starts_from_the_given_checkpoint(toy_sets, tmp_path):
         fit(sets["train"], sets["train"], vocab, ft.with_overrides(hidden=ft.hidden + 8),
             tmp_path / "bad.pt",
             init=tmp_path / "base.pt")
+
+
+def test_domain_offsets_equal_a_hand_computation():
+    labels = np.array([0, 0, 1, 2, 0, 0, 0, 1])
+    domains = ["syn"] * 4 + ["real"] * 4
+    offs, index, names = domain_offsets(labels, domains, 4, tau=0.5)
+    assert names == ["real", "syn"] and index.tolist() == [1, 1, 1, 1, 0, 0, 0, 0]
+    whole = np.log(np.array([5 + 1, 2 + 1, 1 + 1, 0 + 1]) / 12)
+    real = np.log(np.array([3 + 1, 1 + 1, 0 + 1, 0 + 1]) / 8)
+    syn = np.log(np.array([2 + 1, 1 + 1, 1 + 1, 0 + 1]) / 8)
+    np.testing.assert_allclose(offs, 0.5 * np.stack([real - whole, syn - whole]), rtol=1e-6)
+    # a domain whose class mix is the whole set's gets no offset, whatever tau
+    same, _, _ = domain_offsets(np.array([0, 1, 0, 1]), ["a", "a", "b", "b"], 2, tau=3.0)
+    np.testing.assert_allclose(same, 0.0, atol=1e-7)
+
+
+def test_domain_prior_off_keeps_every_config_and_fingerprint_as_before():
+    vocab = get_vocabulary("commands")
+    assert "domain_prior" not in TrainConfig().to_dict()  # the shipped runs' fingerprints
+    on = TrainConfig(domain_prior=0.5)
+    assert on.to_dict()["domain_prior"] == 0.5
+    assert run_fingerprint(on, vocab, "d") != run_fingerprint(TrainConfig(), vocab, "d")
+    assert TrainConfig(**{k: v for k, v in on.to_dict().items()}) == on
+    with pytest.raises(ValueError, match="domain_prior must be >= 0, got -1"):
+        TrainConfig(domain_prior=-1)
+
+
+def test_domain_prior_removes_a_shortcut_from_a_domain_with_only_some_classes(toy_sets, tmp_path):
+    """The live model's problem in miniature: one domain (think real recordings) holds only
+    some classes and looks different (here every feature is shifted by 2 std). Trained plainly,
+    the look itself becomes evidence for those classes and the other classes, seen in that
+    look, are misread; with the per-domain logit adjustment they are read by their signs."""
+    vocab, sets = toy_sets
+    tr, te = sets["train"], sets["test"]
+    sd = np.concatenate(tr.features).std(0) + 1e-6
+
+    def looked(cs, keep):
+        i = [j for j, lab in enumerate(cs.labels) if lab in keep]
+        return ClipSet([cs.features[j] + 2.0 * sd for j in i], cs.labels[i],
+                       [cs.samples[j] for j in i])
+
+    other = with_domain(looked(tr, (0, 1)), "other")
+    train = merge_clips([with_domain(tr, "main")] * 5 + [other] * 5)
+    probe = looked(te, (2, 3))  # classes the other domain never has, in its look
+    from signvla.recognition.evaluate import evaluate_clips
+
+    got = {}
+    for tau in (0.0, 1.0):
+        cfg = get_preset("tiny").with_overrides(epochs=25, threads=1, domain_prior=tau)
+        fit(train, tr, vocab, cfg, tmp_path / f"m{tau}.pt")
+        rec = load_recognizer(tmp_path / f"m{tau}.pt")
+        assert evaluate_clips(rec, te)["top1"] == 100.0
+        got[tau] = evaluate_clips(rec, probe)["top1"]
+    assert got[0.0] < 50.0 and got[1.0] >= 87.5, got
+    head = read_header(tmp_path / "m1.0.pt")
+    assert head["train_config"]["domain_prior"] == 1.0
+    assert head["data_id"].endswith("domains=main 80, other 40")
+    with pytest.raises(InputError, match="at least two domains"):
+        fit(tr, tr, vocab, get_preset("tiny").with_overrides(domain_prior=1.0), tmp_path / "x.pt")
 
 
 def test_training_rejects_empty_splits(toy_sets, tmp_path):

@@ -30,6 +30,8 @@ class ClipSet:
     samples: list[Sample]  # the rows they came from
     mirrored: list[np.ndarray | None] = field(default_factory=list)  # features of mirrored clips
     cores: list[tuple[int, int] | None] = field(default_factory=list)  # sign frames, if known
+    domains: list[str] = field(default_factory=list)  # where each clip comes from ("real",
+    #   "synthetic", ...; TrainConfig.domain_prior); empty: all from one unnamed domain
 
     def __len__(self) -> int:
         return len(self.features)
@@ -117,7 +119,16 @@ def merge_clips(parts: list[ClipSet]) -> ClipSet:
         labels=np.concatenate([p.labels for p in parts]) if parts else np.zeros(0, np.int64),
         samples=[s for p in parts for s in p.samples],
         mirrored=[m for p in parts for m in (p.mirrored or [None] * len(p))],
-        cores=[c for p in parts for c in (p.cores or [None] * len(p))])
+        cores=[c for p in parts for c in (p.cores or [None] * len(p))],
+        domains=([d for p in parts for d in (p.domains or [""] * len(p))]
+                 if any(p.domains for p in parts) else []))
+
+
+def with_domain(clips: ClipSet, domain: str) -> ClipSet:
+    """The same clips, all marked as coming from ``domain`` (TrainConfig.domain_prior)."""
+    from dataclasses import replace
+
+    return replace(clips, domains=[domain] * len(clips))
 
 
 def generation_record(ds: SignDataset) -> dict | None:
@@ -180,4 +191,4 @@ def open_dataset(path: str | os.PathLike, require_disjoint: bool = False) -> Sig
 
 
 __all__ = ["ClipSet", "dataset_fingerprint", "load_clips", "is_synthetic", "merge_clips",
-           "sign_core", "open_dataset", "resolve_vocab"]
+           "sign_core", "open_dataset", "resolve_vocab", "with_domain"]

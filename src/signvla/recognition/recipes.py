@@ -25,6 +25,7 @@ render_mp_streams`) and trains on windows cut from continuous signing (:func:`tr
 from __future__ import annotations
 
 import argparse
+import math
 import shlex
 import time
 from dataclasses import asdict, dataclass, replace
@@ -325,6 +326,9 @@ class LiveRecipe:
     #   stands; the commands recipe uses 0.15)
     during: str = "skip"  # windows ending while a sign goes on: left out ("skip") or IDLE
     #   ("idle": the command expert of the live mixture; StreamWindowConfig.during)
+    domain_prior: float = 0.0  # TrainConfig.domain_prior: the real clips' own class mix (real
+    #   letters, YES, NO, IDLE; no real APPLE or BOOK) explains their labels in training, so
+    #   "looks like a camera" is not learnt as evidence for those classes; 0 = off
 
     def __post_init__(self) -> None:
         if self.real is None:
@@ -340,6 +344,9 @@ class LiveRecipe:
             raise InputError(f"LiveRecipe.mirror_p must be in [0, 1], got {self.mirror_p}")
         if not self.lr > 0:
             raise InputError(f"LiveRecipe.lr must be positive, got {self.lr}")
+        if not (self.domain_prior >= 0 and math.isfinite(self.domain_prior)):
+            raise InputError(f"LiveRecipe.domain_prior must be a number >= 0, got "
+                             f"{self.domain_prior}")
         if not 0.0 <= self.scale_max < 1.0:
             raise InputError(f"LiveRecipe.scale_max must be in [0, 1), got {self.scale_max}")
         if self.shift_max < 0:
@@ -364,7 +371,8 @@ class LiveRecipe:
         aug = AugmentConfig(crop_p=0.0, mirror_p=self.mirror_p, swap_p=0.1, hand_drop_p=0.2,
                             scale_max=self.scale_max, shift_max=self.shift_max)
         return TrainConfig(hidden=self.hidden, epochs=self.epochs, patience=4, augment=aug,
-                           seed=self.seed, lr=self.lr, threads=self.threads)
+                           seed=self.seed, lr=self.lr, threads=self.threads,
+                           domain_prior=self.domain_prior)
 
     def data_id(self, n_mp_dirs: int) -> str:
         """The training data's identity (a resume must match it). "-mpval0": the id format of
@@ -426,7 +434,7 @@ def train_live(recipe: LiveRecipe, out: str | Path, mp_dirs: list[Path] | None =
     (a sign right after it ends, IDLE otherwise; :mod:`signvla.recognition.streamdata`), cut
     from landmark-only streams and from the rendered streams in ``mp_dirs``. Resumes after a
     kill (:func:`signvla.recognition.train.fit`)."""
-    from signvla.recognition.data import load_clips, merge_clips, open_dataset
+    from signvla.recognition.data import load_clips, merge_clips, open_dataset, with_domain
     from signvla.recognition.streamdata import (
         build_stream_clipset,
         isolated_clip_windows,
@@ -441,17 +449,19 @@ def train_live(recipe: LiveRecipe, out: str | Path, mp_dirs: list[Path] | None =
     wcfg = r.window_config()
     train = build_stream_clipset(vocab, r.streams, list(LIVE_TRAIN_SIGNERS), seed=r.seed,
                                  noise=r.noise, config=wcfg, desc="train streams")
+    train = with_domain(train, "synthetic")
     val = build_stream_clipset(vocab, r.val_streams, list(LIVE_VAL_SIGNERS), seed=r.seed + 1,
                                noise=r.noise, config=wcfg, split="val", desc="val streams")
     if mp_dirs:
-        mp = mediapipe_stream_clipset(vocab, mp_dirs, config=wcfg)
+        mp = with_domain(mediapipe_stream_clipset(vocab, mp_dirs, config=wcfg), "rendered")
         info(f"{len(mp)} windows from {len(mp_dirs)} MediaPipe stream folder(s), x{r.mp_repeat}")
         train = merge_clips([train] + [mp] * r.mp_repeat)
     r.check_real()
     for d in r.real or ():  # real signers' isolated clips (MIT; docs/datasets.md)
         ds = open_dataset(d)
-        real = isolated_clip_windows(load_clips(ds, "train", vocab, desc=f"real {d}"), wcfg,
-                                     full_window=r.real_full_window)
+        real = with_domain(isolated_clip_windows(load_clips(ds, "train", vocab,
+                                                            desc=f"real {d}"), wcfg,
+                                                 full_window=r.real_full_window), "real")
         info(f"{len(real)} windows from the real data set {d}, x{r.real_repeat}")
         train = merge_clips([train] + [real] * r.real_repeat)
         if ds.split("val"):
@@ -522,6 +532,9 @@ def add_recipe_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--init", metavar="CKPT",
                    help="fine-tune from this checkpoint instead of training a fresh model")
     g.add_argument("--lr", type=float, help="peak learning rate (default 2e-3)")
+    g.add_argument("--domain-prior", type=float, metavar="TAU",
+                   help="per-domain logit adjustment of the real clips' class mix in training "
+                        "(TrainConfig.domain_prior; default 0 = off)")
 
 
 def recipe_from_args(args: argparse.Namespace) -> EmbeddedRecipe | LiveRecipe:
@@ -541,9 +554,10 @@ def recipe_from_args(args: argparse.Namespace) -> EmbeddedRecipe | LiveRecipe:
                              f"{name!r}")
         live = LiveRecipe()
         live = live.smoke() if args.smoke else live
-        over = {**common, "lr": args.lr, "init": args.init}
+        over = {**common, "lr": args.lr, "init": args.init, "domain_prior": args.domain_prior}
         return replace(live, **{k: v for k, v in over.items() if v is not None})
-    wrong = [f for f, v in (("--init", args.init), ("--lr", args.lr)) if v is not None]
+    wrong = [f for f, v in (("--init", args.init), ("--lr", args.lr),
+                            ("--domain-prior", args.domain_prior)) if v is not None]
     if wrong:
         raise InputError(f"{wrong[0]} applies to the signs recipe, not {name!r}")
     rec = EmbeddedRecipe(name)

@@ -64,6 +64,12 @@ class TrainConfig:
     seed: int = 0  # seeds shuffling, augmentation, dropout and initialisation
     threads: int = 1  # torch intra-op threads (0 = torch's default; >1 thrashes on a busy CPU)
     augment: AugmentConfig = field(default_factory=AugmentConfig)  # training augmentation
+    domain_prior: float = 0.0  # tau of the per-domain logit adjustment: each training logit
+    #   gets tau * (log p_d(y) - log p(y)), p_d the class frequencies of the clip's domain
+    #   (ClipSet.domains; Laplace-smoothed), p those of the whole training set, so which
+    #   classes a domain holds (real recordings exist of only some signs) is not learnt as
+    #   evidence from how that domain looks; validation and inference use the plain logits.
+    #   0 = off
 
     def __post_init__(self) -> None:
         if self.model not in MODEL_KINDS:
@@ -87,6 +93,8 @@ class TrainConfig:
                              f"{self.grad_clip})")
         if isinstance(self.augment, dict):
             object.__setattr__(self, "augment", AugmentConfig(**self.augment))
+        if not (self.domain_prior >= 0 and math.isfinite(self.domain_prior)):
+            raise ValueError(f"TrainConfig.domain_prior must be >= 0, got {self.domain_prior}")
 
     def model_config(self, num_classes: int, input_dim: int = 544) -> ModelConfig:
         return ModelConfig(kind=self.model, input_dim=input_dim, num_classes=num_classes,
@@ -97,6 +105,8 @@ class TrainConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["augment"] = self.augment.to_dict()
+        if not self.domain_prior:  # off: the dict (and every run's fingerprint) as before it
+            del d["domain_prior"]
         return d
 
     def with_overrides(self, **kw: Any) -> TrainConfig:
@@ -183,6 +193,26 @@ def class_weights(labels: np.ndarray, num_classes: int) -> np.ndarray:
     return w.astype(np.float32)
 
 
+def domain_offsets(labels: np.ndarray, domains: list[str], num_classes: int,
+                   tau: float) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """``(offsets (n_domains, C) float32, domain index per clip, domain names)``: row d is
+    ``tau * (log p_d(y) - log p(y))`` with Laplace-smoothed class frequencies p_d of domain d
+    and p of all clips. Added to the training logits, it lets a domain's own class mix explain
+    its labels, so the model need not learn "looks like domain d" as evidence for d's classes
+    (logit adjustment, Menon et al. 2021, per domain instead of per data set)."""
+    names = sorted(set(domains))
+    index = np.asarray([names.index(d) for d in domains], np.int64)
+    labels = np.asarray(labels, np.int64)
+
+    def log_prior(lab: np.ndarray) -> np.ndarray:
+        counts = np.bincount(lab, minlength=num_classes).astype(np.float64) + 1.0
+        return np.log(counts / counts.sum())
+
+    base = log_prior(labels)
+    offs = np.stack([tau * (log_prior(labels[index == i]) - base) for i in range(len(names))])
+    return offs.astype(np.float32), index, names
+
+
 def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, out: str | Path,
         data_id: str = "", meta: dict | None = None, resume: bool = True,
         on_epoch_end: Callable[[int, dict], None] | None = None,
@@ -207,6 +237,18 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
         torch.set_num_threads(config.threads)
     if init is not None:
         data_id = f"{data_id}|init={Path(init).resolve()}"
+    dom_offsets = dom_index = None
+    if config.domain_prior:
+        if len(train.domains) != len(train) or len(set(train.domains)) < 2:
+            raise InputError(f"domain_prior {config.domain_prior} needs the training clips "
+                             f"marked with at least two domains (ClipSet.domains; got "
+                             f"{sorted(set(train.domains)) or 'none'})")
+        dom_offsets, dom_index, dom_names = domain_offsets(train.labels, train.domains,
+                                                           len(vocab), config.domain_prior)
+        counts = np.bincount(dom_index, minlength=len(dom_names))
+        mix = ", ".join(f"{n} {k}" for n, k in zip(dom_names, counts, strict=True))
+        info(f"per-domain logit adjustment, tau {config.domain_prior}: {mix} clips")
+        data_id = f"{data_id}|domains={mix}"
     fp = run_fingerprint(config, vocab, data_id, spec)
     rpath = resume_path(out)
 
@@ -242,6 +284,7 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     weight = torch.from_numpy(class_weights(train.labels, c)) if config.class_weighted else None
     loss_fn = torch.nn.CrossEntropyLoss(weight=weight, label_smoothing=config.label_smoothing)
+    offsets = None if dom_offsets is None else torch.from_numpy(dom_offsets)
     val_loss_fn = torch.nn.CrossEntropyLoss()
 
     start_epoch, history, bad_epochs = 0, [], 0
@@ -297,6 +340,8 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
             mb = torch.from_numpy(np.stack([p[1] for p in pairs]))
             yb = torch.from_numpy(train.labels[idx])
             logits = model(xb, mb)
+            if offsets is not None:
+                logits = logits + offsets[torch.from_numpy(dom_index[idx])]
             loss = loss_fn(logits, yb)
             opt.zero_grad(set_to_none=True)
             loss.backward()
