@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -126,8 +126,6 @@ def merge_clips(parts: list[ClipSet]) -> ClipSet:
 
 def with_domain(clips: ClipSet, domain: str) -> ClipSet:
     """The same clips, all marked as coming from ``domain`` (TrainConfig.domain_prior)."""
-    from dataclasses import replace
-
     return replace(clips, domains=[domain] * len(clips))
 
 
