@@ -237,14 +237,15 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
         torch.set_num_threads(config.threads)
     if init is not None:
         data_id = f"{data_id}|init={Path(init).resolve()}"
-    dom_offsets = dom_index = None
+    offsets = dom_index = None
     if config.domain_prior:
         if len(train.domains) != len(train) or len(set(train.domains)) < 2:
             raise InputError(f"domain_prior {config.domain_prior} needs the training clips "
                              f"marked with at least two domains (ClipSet.domains; got "
                              f"{sorted(set(train.domains)) or 'none'})")
-        dom_offsets, dom_index, dom_names = domain_offsets(train.labels, train.domains,
-                                                           len(vocab), config.domain_prior)
+        offs, dom_index, dom_names = domain_offsets(train.labels, train.domains, len(vocab),
+                                                    config.domain_prior)
+        offsets = torch.from_numpy(offs)
         counts = np.bincount(dom_index, minlength=len(dom_names))
         mix = ", ".join(f"{n} {k}" for n, k in zip(dom_names, counts, strict=True))
         info(f"per-domain logit adjustment, tau {config.domain_prior}: {mix} clips")
@@ -284,7 +285,6 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     weight = torch.from_numpy(class_weights(train.labels, c)) if config.class_weighted else None
     loss_fn = torch.nn.CrossEntropyLoss(weight=weight, label_smoothing=config.label_smoothing)
-    offsets = None if dom_offsets is None else torch.from_numpy(dom_offsets)
     val_loss_fn = torch.nn.CrossEntropyLoss()
 
     start_epoch, history, bad_epochs = 0, [], 0
