@@ -42,6 +42,18 @@ def _tool(name: str):
     return mod
 
 
+def test_eval_rendered_streams_signers_for_selection_are_named_apart():
+    """``--first-signer 40`` signs the same commands with the live recipe's validation signers
+    (for choosing between models without touching the held-out ones): other signers, other
+    cache names, the same scripts."""
+    mod = _tool("eval_rendered_streams")
+    held, val = mod.streams("object", 2), mod.streams("object", 2, first_signer=40)
+    assert [it["glosses"] for it in held] == [it["glosses"] for it in val]
+    assert {it["signer"] for it in held} == {100, 101} and {it["signer"] for it in val} == {40, 41}
+    assert not {it["name"] for it in held} & {it["name"] for it in val}
+    assert all(it["name"].endswith("-s40") for it in val)
+
+
 @pytest.mark.slow
 def test_eval_rendered_streams_scores_a_cache_of_streams(tmp_path):
     """The probe end to end on a cache of ground-truth SYNTHETIC landmarks (what the cache
@@ -99,6 +111,37 @@ def test_score_val_streams_counts_commit_errors(tmp_path):
                         "--checkpoint", "signs", "--streams", "0"], capture_output=True, text=True,
                        timeout=120, cwd=tmp_path)
     assert r.returncode == 2 and "--streams must be >= 1, got 0" in r.stderr
+
+
+@pytest.mark.slow
+def test_score_val_streams_reads_rendered_stream_folders(tmp_path):
+    """``--rendered DIR`` scores the stream files render_mp_streams writes (here two
+    ground-truth SYNTHETIC streams carrying the same meta; MediaPipe is tested elsewhere): the
+    scripts come from each file's meta.glosses, and a folder without streams is refused."""
+    pytest.importorskip("torch", reason="the recognizer needs torch (extra 'torch')")
+    from signvla.data.synth import generate_stream
+
+    scripts = [["PICK", "BOWL", "YES"], ["STOP", "A", "B"]]
+    folder = tmp_path / "rendered"
+    for i, script in enumerate(scripts):
+        st = generate_stream(script, signer=40 + i, seed=3, noise="mediapipe")
+        seq = st.truth
+        seq.meta.update({"segments": st.segments, "glosses": list(st.glosses), "signer": 40 + i})
+        seq.save(folder / f"stream_{i:03d}.npz")
+    out = tmp_path / "r.json"
+    r = subprocess.run([sys.executable, str(REPO / "tools" / "score_val_streams.py"),
+                        "--checkpoint", "signs", "--rendered", str(folder), "--json", str(out)],
+                       capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    [res] = json.loads(out.read_text())
+    assert [row["signed"].split() for row in res["rows"]] == scripts
+    assert res["glosses"] == 6
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    r = subprocess.run([sys.executable, str(REPO / "tools" / "score_val_streams.py"),
+                        "--checkpoint", "signs", "--rendered", str(empty)],
+                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode != 0 and "no rendered streams (stream_*.npz)" in r.stderr
 
 
 def test_score_real_streams_commits_synthetic_isolated_clips(tmp_path):

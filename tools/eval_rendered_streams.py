@@ -26,18 +26,22 @@ import sys
 from pathlib import Path
 
 
-def streams(suite: str, episodes: int) -> list[dict]:
+def streams(suite: str, episodes: int, first_signer: int = 100) -> list[dict]:
+    """The streams to score; ``first_signer`` < 100 signs them with training-side signers (the
+    live recipe's validation signers 40..43 for model selection; their names say so, so one
+    cache never mixes the two)."""
     from signvla.app.scenario import command_task, task_glosses
     from signvla.language.scenes import get_scene
 
+    tag = "" if first_signer == 100 else f"-s{first_signer}"
     demo = get_scene("object").task(command_task("object", ["PICK", "BUTTER", "PUT", "IN", "BASKET"]))
-    out = [{"name": "demo", "scene": "object", "glosses": "PICK BUTTER PUT IN BASKET YES",
-            "signer": 100, "seed": 0, "want": demo.instruction}]
+    out = [{"name": f"demo{tag}", "scene": "object", "glosses": "PICK BUTTER PUT IN BASKET YES",
+            "signer": first_signer, "seed": 0, "want": demo.instruction}]
     for t in get_scene(suite).signable_tasks:
         for ep in range(episodes):
-            out.append({"name": f"{suite}-task{t.task_id}-ep{ep}", "scene": suite,
+            out.append({"name": f"{suite}-task{t.task_id}-ep{ep}{tag}", "scene": suite,
                         "glosses": " ".join([*task_glosses(suite, t.task_id), "YES"]),
-                        "signer": 100 + ep, "seed": ep, "want": t.instruction})
+                        "signer": first_signer + ep, "seed": ep, "want": t.instruction})
     return out
 
 
@@ -94,6 +98,10 @@ def main() -> int:
     ap.add_argument("--suite", default="object")
     ap.add_argument("--episodes", type=int, default=1)
     ap.add_argument("--checkpoint", action="append", default=[])
+    ap.add_argument("--first-signer", type=int, default=100,
+                    help="episode e (and the demo stream) is signed by synthetic signer "
+                         "FIRST + e (default 100: the held-out evaluation signers; 40: the live "
+                         "recipe's validation signers 40..43, for choosing between models)")
     ap.add_argument("--json", metavar="FILE", help="also write the scores here")
     ap.add_argument("--camera-blur", action=argparse.BooleanOptionalAction, default=None,
                     help="render through (or without) the signers' camera lens blur (default: the "
@@ -102,7 +110,10 @@ def main() -> int:
                     help="encode each stream as MP4 and decode it before MediaPipe reads it, as "
                          "`signvla stream --source clip.mp4` does")
     args = ap.parse_args()
-    items = streams(args.suite, args.episodes)
+    if not (args.first_signer >= 0 and args.first_signer + args.episodes <= 200):
+        ap.error(f"--first-signer {args.first_signer} with --episodes {args.episodes}: signers "
+                 f"must lie in 0..199")
+    items = streams(args.suite, args.episodes, args.first_signer)
     render(Path(args.cache), items, args.camera_blur, args.mp4)
     results = []
     for ck in args.checkpoint:

@@ -11,7 +11,9 @@ rendered streams of tools/eval_rendered_streams.py are too few to rank models th
 (docs/training.md, "The live model and real STOP"). Prints, per checkpoint, the gloss error
 rate (Levenshtein distance between script and commits over the script length, in %) and how
 many streams were read exactly. The defaults are the shipped recipe's validation streams
-(``LiveRecipe().val_streams`` of seed ``LiveRecipe().seed + 1``).
+(``LiveRecipe().val_streams`` of seed ``LiveRecipe().seed + 1``); ``--rendered DIR`` scores
+streams of the same validation signers rendered and read by the real MediaPipe instead (what
+``render_mp_streams`` writes), where the live models differ most.
 
 A measurement probe, not a command (it imports only signvla's public names); smoke-tested by
 tests/test_tools.py.
@@ -32,6 +34,26 @@ def val_streams(n: int, seed: int, noise: str) -> list[tuple[list[str], object]]
 
     return [(script, st.truth) for _, script, st in
             random_streams(get_vocabulary("signs+idle"), n, list(LIVE_VAL_SIGNERS), seed, noise)]
+
+
+def rendered_streams(folders: list[str]) -> list[tuple[list[str], object]]:
+    """(script, landmark sequence) of the rendered streams in ``folders``: what the real
+    MediaPipe read off rendered video (``render_mp_streams``; ``meta.glosses`` is the script)."""
+    from pathlib import Path
+
+    from signvla.landmarks.sequence import LandmarkSequence
+
+    paths = sorted(p for d in folders for p in Path(d).glob("stream_*.npz"))
+    if not paths:
+        raise SystemExit(f"error: no rendered streams (stream_*.npz) in {', '.join(folders)}")
+    out = []
+    for p in paths:
+        seq = LandmarkSequence.load(p)
+        script = seq.meta.get("glosses")
+        if not isinstance(script, list):
+            raise SystemExit(f"error: {p} has no meta.glosses (not written by render_mp_streams)")
+        out.append(([str(g) for g in script], seq))
+    return out
 
 
 def score(streams: list, checkpoint: str) -> dict:
@@ -68,11 +90,15 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=live.seed + 1,
                     help="stream seed (default: the shipped recipe's validation seed, %(default)s)")
     ap.add_argument("--noise", default=live.noise, help="tracking-noise preset (default %(default)s)")
+    ap.add_argument("--rendered", action="append", metavar="DIR",
+                    help="score the rendered streams in DIR instead (stream_*.npz of "
+                         "render_mp_streams, e.g. the validation signers' renders); repeatable")
     ap.add_argument("--json", metavar="FILE", help="also write the scores here")
     args = ap.parse_args()
     if args.streams < 1:
         ap.error(f"--streams must be >= 1, got {args.streams}")
-    streams = val_streams(args.streams, args.seed, args.noise)
+    streams = (rendered_streams(args.rendered) if args.rendered
+               else val_streams(args.streams, args.seed, args.noise))
     results = []
     for ck in args.checkpoint:
         res = score(streams, ck)
