@@ -144,6 +144,21 @@ def test_score_val_streams_reads_rendered_stream_folders(tmp_path):
     assert r.returncode != 0 and "no rendered streams (stream_*.npz)" in r.stderr
 
 
+def test_validation_renders_use_only_the_validation_signers():
+    """--render-val renders the live recipe's validation signers, never a training or held-out
+    one, through the lens as the training renders are, with seeds unlike the training jobs'."""
+    from signvla.recognition.recipes import LIVE_TRAIN_SIGNERS, LIVE_VAL_SIGNERS, LiveRecipe
+
+    r = _tool("score_val_streams").validation_render_recipe()
+    assert r.looks == ("lens",)
+    for job in r.render:
+        signers = set(range(job.first_signer, job.first_signer + job.signers))
+        assert signers == set(LIVE_VAL_SIGNERS) and not signers & set(LIVE_TRAIN_SIGNERS)
+    assert {j.vocab for j in r.render} == {"commands+idle", "alphabet+idle"}
+    assert not {j.seed for j in r.render} & {j.seed for j in LiveRecipe().render}
+    assert [p.name for p in r.mp_dirs("w")] == ["lensVA", "lensVL"]
+
+
 def test_score_real_streams_commits_synthetic_isolated_clips(tmp_path):
     """The real-clips-as-a-stream probe on a tiny SYNTHETIC set (3 signers x 33 signs, one take
     each): the shipped live model commits nearly every clean isolated sign (99 of 99 when

@@ -11,9 +11,10 @@ rendered streams of tools/eval_rendered_streams.py are too few to rank models th
 (docs/training.md, "The live model and real STOP"). Prints, per checkpoint, the gloss error
 rate (Levenshtein distance between script and commits over the script length, in %) and how
 many streams were read exactly. The defaults are the shipped recipe's validation streams
-(``LiveRecipe().val_streams`` of seed ``LiveRecipe().seed + 1``); ``--rendered DIR`` scores
-streams of the same validation signers rendered and read by the real MediaPipe instead (what
-``render_mp_streams`` writes), where the live models differ most.
+(``LiveRecipe().val_streams`` of seed ``LiveRecipe().seed + 1``); ``--render-val DIR`` renders
+streams of the same validation signers through the lens and reads them with the real
+MediaPipe (what ``render_mp_streams`` writes), ``--rendered DIR`` scores such renders: where
+live models differ most.
 
 A measurement probe, not a command (it imports only signvla's public names); smoke-tested by
 tests/test_tools.py.
@@ -34,6 +35,20 @@ def val_streams(n: int, seed: int, noise: str) -> list[tuple[list[str], object]]
 
     return [(script, st.truth) for _, script, st in
             random_streams(get_vocabulary("signs+idle"), n, list(LIVE_VAL_SIGNERS), seed, noise)]
+
+
+def validation_render_recipe(commands: int = 24, letters: int = 6):
+    """The live recipe's render step pointed at its validation signers (40..43) instead of its
+    training signers: command and letter scripts through the lens, as the training renders
+    are, with seeds of their own (the shipped recipe's render jobs use 11, 12 and 14)."""
+    from dataclasses import replace
+
+    from signvla.recognition.recipes import LIVE_VAL_SIGNERS, LiveRecipe, RenderJob
+
+    first, n = LIVE_VAL_SIGNERS[0], len(LIVE_VAL_SIGNERS)
+    return replace(LiveRecipe(real=()), looks=("lens",), render=(
+        RenderJob("VA", "commands+idle", commands, first, n, 21),
+        RenderJob("VL", "alphabet+idle", letters, first, n, 24)))
 
 
 def rendered_streams(folders: list[str]) -> list[tuple[list[str], object]]:
@@ -93,10 +108,19 @@ def main() -> int:
     ap.add_argument("--rendered", action="append", metavar="DIR",
                     help="score the rendered streams in DIR instead (stream_*.npz of "
                          "render_mp_streams, e.g. the validation signers' renders); repeatable")
+    ap.add_argument("--render-val", metavar="DIR",
+                    help="render the validation signers' streams into DIR first (24 command and "
+                         "6 letter scripts through the lens, read by the real MediaPipe; ~5-10 "
+                         "min with 2 processes, resumable) and score those")
     ap.add_argument("--json", metavar="FILE", help="also write the scores here")
     args = ap.parse_args()
     if args.streams < 1:
         ap.error(f"--streams must be >= 1, got {args.streams}")
+    if args.render_val:
+        from signvla.recognition.recipes import render_live_streams
+
+        dirs = render_live_streams(validation_render_recipe(), args.render_val)
+        args.rendered = (args.rendered or []) + [str(d) for d in dirs]
     streams = (rendered_streams(args.rendered) if args.rendered
                else val_streams(args.streams, args.seed, args.noise))
     results = []
