@@ -37,7 +37,7 @@ def val_streams(n: int, seed: int, noise: str) -> list[tuple[list[str], object]]
             random_streams(get_vocabulary("signs+idle"), n, list(LIVE_VAL_SIGNERS), seed, noise)]
 
 
-def validation_render_recipe(commands: int = 24, letters: int = 6):
+def validation_render_recipe():
     """The live recipe's render step pointed at its validation signers (40..43) instead of its
     training signers: command and letter scripts through the lens, as the training renders
     are, with seeds of their own (the shipped recipe's render jobs use 11, 12 and 14)."""
@@ -47,8 +47,8 @@ def validation_render_recipe(commands: int = 24, letters: int = 6):
 
     first, n = LIVE_VAL_SIGNERS[0], len(LIVE_VAL_SIGNERS)
     return replace(LiveRecipe(real=()), looks=("lens",), render=(
-        RenderJob("VA", "commands+idle", commands, first, n, 21),
-        RenderJob("VL", "alphabet+idle", letters, first, n, 24)))
+        RenderJob("VA", "commands+idle", 24, first, n, 21),
+        RenderJob("VL", "alphabet+idle", 6, first, n, 24)))
 
 
 def rendered_streams(folders: list[str]) -> list[tuple[list[str], object]]:
