@@ -159,6 +159,17 @@ def test_validation_renders_use_only_the_validation_signers():
     assert [p.name for p in r.mp_dirs("w")] == ["lensVA", "lensVL"]
 
 
+@pytest.mark.parametrize("tool", ["score_val_streams", "eval_rendered_streams"])
+def test_rendering_tools_refuse_a_bad_checkpoint_before_rendering(tmp_path, tool):
+    """A mistyped --checkpoint is one usage line and exit 2, before minutes of rendering."""
+    where = ["--render-val", str(tmp_path / "r")] if tool == "score_val_streams" else \
+        ["--cache", str(tmp_path / "r")]
+    r = subprocess.run([sys.executable, str(REPO / "tools" / f"{tool}.py"), "--checkpoint",
+                        "nosuch", *where], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "--checkpoint nosuch: checkpoint not found" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "r").exists()
+
+
 def test_score_real_streams_commits_synthetic_isolated_clips(tmp_path):
     """The real-clips-as-a-stream probe on a tiny SYNTHETIC set (3 signers x 33 signs, one take
     each): the shipped live model commits nearly every clean isolated sign (99 of 99 when

@@ -113,6 +113,14 @@ def main() -> int:
     if not (args.first_signer >= 0 and args.first_signer + args.episodes <= 200):
         ap.error(f"--first-signer {args.first_signer} with --episodes {args.episodes}: signers "
                  f"must lie in 0..199")
+    from signvla.errors import InputError
+    from signvla.recognition.predict import resolve_checkpoint
+
+    for ck in args.checkpoint:  # a bad name fails now, not after minutes of rendering
+        try:
+            resolve_checkpoint(ck)
+        except InputError as exc:
+            ap.error(f"--checkpoint {ck}: {exc}")
     items = streams(args.suite, args.episodes, args.first_signer)
     render(Path(args.cache), items, args.camera_blur, args.mp4)
     results = []

@@ -116,6 +116,14 @@ def main() -> int:
     args = ap.parse_args()
     if args.streams < 1:
         ap.error(f"--streams must be >= 1, got {args.streams}")
+    from signvla.errors import InputError
+    from signvla.recognition.predict import resolve_checkpoint
+
+    for ck in args.checkpoint:  # a bad name fails now, not after minutes of rendering
+        try:
+            resolve_checkpoint(ck)
+        except InputError as exc:
+            ap.error(f"--checkpoint {ck}: {exc}")
     if args.render_val:
         from signvla.recognition.recipes import render_live_streams
 
