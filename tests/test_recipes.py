@@ -62,6 +62,7 @@ def test_recipe_help_lists_the_recipes_without_heavy_imports():
     (["signs", "--domain-prior", "-1"], "LiveRecipe.domain_prior must be a number >= 0, got -1"),
     (["signs", "--domain-prior", "nan"], "LiveRecipe.domain_prior must be a number >= 0, got nan"),
     (["commands", "--domain-prior", "1"], "--domain-prior applies to the signs recipe"),
+    (["alphabet", "--domain-mask"], "--domain-mask applies to the signs recipe"),
 ])
 def test_bad_recipe_options_are_one_line_errors(argv, needle):
     r = _signvla("recipe", *argv, "--json", "--smoke", "--work", "unused")

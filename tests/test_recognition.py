@@ -56,9 +56,11 @@ from signvla.recognition.sequence import check_mask, resample_indices, to_window
 from signvla.recognition.toydata import toy_clip, write_toy_dataset  # noqa: E402
 from signvla.recognition.train import (  # noqa: E402
     TrainConfig,
+    domain_classes,
     domain_offsets,
     fit,
     get_preset,
+    masked_cross_entropy,
     resume_path,
     run_fingerprint,
 )
@@ -493,6 +495,41 @@ def test_domain_offsets_equal_a_hand_computation():
     np.testing.assert_allclose(same, 0.0, atol=1e-7)
 
 
+@pytest.mark.parametrize("smoothing", [0.0, 0.1])
+@pytest.mark.parametrize("weighted", [False, True])
+def test_masked_cross_entropy_is_torchs_on_the_held_classes(smoothing, weighted):
+    """With every class held it is torch's weighted, smoothed cross-entropy; with some held,
+    each row's loss is that of its held classes' logits alone, and the others get no gradient."""
+    import torch
+
+    g = torch.Generator().manual_seed(0)
+    logits = torch.randn(6, 5, generator=g, requires_grad=True)
+    y = torch.tensor([0, 1, 2, 3, 4, 0])
+    w = torch.rand(5, generator=g) + 0.1 if weighted else None
+    full = torch.ones(6, 5, dtype=torch.bool)
+    torch.testing.assert_close(masked_cross_entropy(logits, y, full, w, smoothing),
+                               torch.nn.functional.cross_entropy(logits, y, weight=w,
+                                                                 label_smoothing=smoothing))
+    held = torch.from_numpy(domain_classes(np.array([0, 1, 2]), np.array([0, 0, 1]), 2, 5))
+    assert held.tolist() == [[True, True, False, False, False], [False, False, True, False, False]]
+    rows = torch.tensor([[True, True, False, True, False]] * 3 + [[False, True, True, True, True]] * 3)
+    y2 = torch.tensor([0, 1, 3, 1, 2, 4])
+    loss = masked_cross_entropy(logits, y2, rows, w, smoothing)
+    num = den = 0.0
+    for i in range(6):  # by hand: the same loss over each row's held logits only
+        keep = rows[i].nonzero()[:, 0]
+        t = int((keep == y2[i]).nonzero()[0, 0])
+        wi = None if w is None else w[keep]
+        li = torch.nn.functional.cross_entropy(logits[i, keep][None], torch.tensor([t]),
+                                               weight=wi, label_smoothing=smoothing,
+                                               reduction="sum")
+        wt = 1.0 if w is None else w[y2[i]]
+        num, den = num + li, den + wt
+    torch.testing.assert_close(loss, num / den)
+    loss.backward()
+    assert torch.all(logits.grad[~rows] == 0) and torch.all(logits.grad[rows] != 0)
+
+
 def test_domain_prior_off_keeps_every_config_and_fingerprint_as_before():
     vocab = get_vocabulary("commands")
     assert "domain_prior" not in TrainConfig().to_dict()  # the shipped runs' fingerprints
@@ -502,6 +539,10 @@ def test_domain_prior_off_keeps_every_config_and_fingerprint_as_before():
     assert TrainConfig(**{k: v for k, v in on.to_dict().items()}) == on
     with pytest.raises(ValueError, match="domain_prior must be >= 0, got -1"):
         TrainConfig(domain_prior=-1)
+    assert "domain_mask" not in TrainConfig().to_dict()
+    masked = TrainConfig(domain_mask=True)
+    assert masked.to_dict()["domain_mask"] is True
+    assert run_fingerprint(masked, vocab, "d") != run_fingerprint(TrainConfig(), vocab, "d")
 
 
 def test_domain_prior_removes_a_shortcut_from_a_domain_with_only_some_classes(toy_sets, tmp_path):
@@ -524,18 +565,23 @@ def test_domain_prior_removes_a_shortcut_from_a_domain_with_only_some_classes(to
     from signvla.recognition.evaluate import evaluate_clips
 
     got = {}
-    for tau in (0.0, 1.0):
-        cfg = get_preset("tiny").with_overrides(epochs=25, threads=1, domain_prior=tau)
-        fit(train, tr, vocab, cfg, tmp_path / f"m{tau}.pt")
-        rec = load_recognizer(tmp_path / f"m{tau}.pt")
+    for name, kw in (("plain", {}), ("prior", {"domain_prior": 1.0}), ("mask", {"domain_mask": True})):
+        cfg = get_preset("tiny").with_overrides(epochs=25, threads=1, **kw)
+        fit(train, tr, vocab, cfg, tmp_path / f"m{name}.pt")
+        rec = load_recognizer(tmp_path / f"m{name}.pt")
         assert evaluate_clips(rec, te)["top1"] == 100.0
-        got[tau] = evaluate_clips(rec, probe)["top1"]
-    assert got[0.0] < 50.0 and got[1.0] >= 87.5, got
-    head = read_header(tmp_path / "m1.0.pt")
+        got[name] = evaluate_clips(rec, probe)["top1"]
+    # the mask removes the push against the classes the domain lacks, not the pull toward
+    # those it holds, so it removes less of the shortcut than the prior (50 % here)
+    assert got["plain"] < 50.0 and got["prior"] >= 87.5 and got["mask"] >= got["plain"] + 25, got
+    assert read_header(tmp_path / "mmask.pt")["train_config"]["domain_mask"] is True
+    head = read_header(tmp_path / "mprior.pt")
     assert head["train_config"]["domain_prior"] == 1.0
     assert head["data_id"].endswith("domains=main 80, other 40")
     with pytest.raises(InputError, match="at least two domains"):
         fit(tr, tr, vocab, get_preset("tiny").with_overrides(domain_prior=1.0), tmp_path / "x.pt")
+    with pytest.raises(InputError, match="domain_mask needs the training clips"):
+        fit(tr, tr, vocab, get_preset("tiny").with_overrides(domain_mask=True), tmp_path / "x.pt")
 
 
 def test_training_rejects_empty_splits(toy_sets, tmp_path):

@@ -329,6 +329,8 @@ class LiveRecipe:
     domain_prior: float = 0.0  # TrainConfig.domain_prior: the real clips' own class mix (real
     #   letters, YES, NO, IDLE; no real APPLE or BOOK) explains their labels in training, so
     #   "looks like a camera" is not learnt as evidence for those classes; 0 = off
+    domain_mask: bool = False  # TrainConfig.domain_mask: a real window's softmax runs over only
+    #   the classes real clips hold, so real hands are never taught "not BOOK"
 
     def __post_init__(self) -> None:
         if self.real is None:
@@ -372,7 +374,7 @@ class LiveRecipe:
                             scale_max=self.scale_max, shift_max=self.shift_max)
         return TrainConfig(hidden=self.hidden, epochs=self.epochs, patience=4, augment=aug,
                            seed=self.seed, lr=self.lr, threads=self.threads,
-                           domain_prior=self.domain_prior)
+                           domain_prior=self.domain_prior, domain_mask=self.domain_mask)
 
     def data_id(self, n_mp_dirs: int) -> str:
         """The training data's identity (a resume must match it). "-mpval0": the id format of
@@ -535,6 +537,9 @@ def add_recipe_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--domain-prior", type=float, metavar="TAU",
                    help="per-domain logit adjustment of the real clips' class mix in training "
                         "(TrainConfig.domain_prior; default 0 = off)")
+    g.add_argument("--domain-mask", action="store_true", default=None,
+                   help="each real window's softmax over only the classes the real clips hold "
+                        "(TrainConfig.domain_mask; default off)")
 
 
 def recipe_from_args(args: argparse.Namespace) -> EmbeddedRecipe | LiveRecipe:
@@ -554,10 +559,12 @@ def recipe_from_args(args: argparse.Namespace) -> EmbeddedRecipe | LiveRecipe:
                              f"{name!r}")
         live = LiveRecipe()
         live = live.smoke() if args.smoke else live
-        over = {**common, "lr": args.lr, "init": args.init, "domain_prior": args.domain_prior}
+        over = {**common, "lr": args.lr, "init": args.init, "domain_prior": args.domain_prior,
+                "domain_mask": args.domain_mask}
         return replace(live, **{k: v for k, v in over.items() if v is not None})
     wrong = [f for f, v in (("--init", args.init), ("--lr", args.lr),
-                            ("--domain-prior", args.domain_prior)) if v is not None]
+                            ("--domain-prior", args.domain_prior),
+                            ("--domain-mask", args.domain_mask)) if v is not None]
     if wrong:
         raise InputError(f"{wrong[0]} applies to the signs recipe, not {name!r}")
     rec = EmbeddedRecipe(name)

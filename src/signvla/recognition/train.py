@@ -70,6 +70,11 @@ class TrainConfig:
     #   classes a domain holds (real recordings exist of only some signs) is not learnt as
     #   evidence from how that domain looks; validation and inference use the plain logits.
     #   0 = off
+    domain_mask: bool = False  # each training clip's softmax (and label smoothing) runs over
+    #   only the classes its domain holds (ClipSet.domains), so a domain with recordings of some
+    #   signs (real letters, YES, NO; no real BOOK) cannot teach "looks like that domain" as
+    #   evidence against the signs it lacks; unlike domain_prior, the classes it holds keep
+    #   their plain logits. Validation and inference use the full softmax. False = off
 
     def __post_init__(self) -> None:
         if self.model not in MODEL_KINDS:
@@ -105,8 +110,9 @@ class TrainConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["augment"] = self.augment.to_dict()
-        if not self.domain_prior:  # off: the dict (and every run's fingerprint) as before it
-            del d["domain_prior"]
+        for name in ("domain_prior", "domain_mask"):  # off: the dict (and every run's
+            if not d[name]:  # fingerprint) as before the option existed
+                del d[name]
         return d
 
     def with_overrides(self, **kw: Any) -> TrainConfig:
@@ -213,6 +219,28 @@ def domain_offsets(labels: np.ndarray, domains: list[str], num_classes: int,
     return offs.astype(np.float32), index, names
 
 
+def domain_classes(labels: np.ndarray, dom_index: np.ndarray, n_domains: int,
+                   num_classes: int) -> np.ndarray:
+    """``(n_domains, C)`` bool: which classes each domain's training clips hold."""
+    held = np.zeros((n_domains, num_classes), bool)
+    held[np.asarray(dom_index, np.int64), np.asarray(labels, np.int64)] = True
+    return held
+
+
+def masked_cross_entropy(logits, y, held, weight=None, label_smoothing: float = 0.0):
+    """Cross-entropy with each row's softmax and label smoothing over only the classes
+    ``held`` (B, C bool) marks: the classes a row's domain has examples of. A row whose mask
+    is all True gives exactly ``torch.nn.functional.cross_entropy(logits, y, weight,
+    label_smoothing=...)`` (weights on both terms, over the sum of the targets' weights)."""
+    torch = require("torch", purpose="training the recognizer")
+    logp = torch.log_softmax(logits.masked_fill(~held, -1e4), dim=1)
+    wc = (weight if weight is not None else torch.ones(logits.shape[1]))[None, :] * held
+    wy = wc.gather(1, y[:, None])[:, 0]
+    nll = -logp.gather(1, y[:, None])[:, 0] * wy
+    smooth = -(logp * wc).sum(1) / held.sum(1).clamp(min=1)
+    return ((1.0 - label_smoothing) * nll + label_smoothing * smooth).sum() / wy.sum()
+
+
 def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, out: str | Path,
         data_id: str = "", meta: dict | None = None, resume: bool = True,
         on_epoch_end: Callable[[int, dict], None] | None = None,
@@ -237,18 +265,27 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
         torch.set_num_threads(config.threads)
     if init is not None:
         data_id = f"{data_id}|init={Path(init).resolve()}"
-    offsets = dom_index = None
-    if config.domain_prior:
+    offsets = dom_index = present = None
+    if config.domain_prior or config.domain_mask:
         if len(train.domains) != len(train) or len(set(train.domains)) < 2:
-            raise InputError(f"domain_prior {config.domain_prior} needs the training clips "
+            what = (f"domain_prior {config.domain_prior}" if config.domain_prior
+                    else "domain_mask")
+            raise InputError(f"{what} needs the training clips "
                              f"marked with at least two domains (ClipSet.domains; got "
                              f"{sorted(set(train.domains)) or 'none'})")
         offs, dom_index, dom_names = domain_offsets(train.labels, train.domains, len(vocab),
                                                     config.domain_prior)
-        offsets = torch.from_numpy(offs)
         counts = np.bincount(dom_index, minlength=len(dom_names))
         mix = ", ".join(f"{n} {k}" for n, k in zip(dom_names, counts, strict=True))
-        info(f"per-domain logit adjustment, tau {config.domain_prior}: {mix} clips")
+        if config.domain_prior:
+            offsets = torch.from_numpy(offs)
+            info(f"per-domain logit adjustment, tau {config.domain_prior}: {mix} clips")
+        if config.domain_mask:
+            held = domain_classes(train.labels, dom_index, len(dom_names), len(vocab))
+            present = torch.from_numpy(held)
+            info("per-domain softmax over the classes each domain holds: " + ", ".join(
+                f"{n} {int(h.sum())} of {len(vocab)}" for n, h in zip(dom_names, held,
+                                                                         strict=True)))
         data_id = f"{data_id}|domains={mix}"
     fp = run_fingerprint(config, vocab, data_id, spec)
     rpath = resume_path(out)
@@ -342,7 +379,12 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
             logits = model(xb, mb)
             if offsets is not None:
                 logits = logits + offsets[torch.from_numpy(dom_index[idx])]
-            loss = loss_fn(logits, yb)
+            if present is not None:
+                held = present[torch.from_numpy(dom_index[idx])]
+                loss = masked_cross_entropy(logits, yb, held, weight, config.label_smoothing)
+                logits = logits.masked_fill(~held, -1e4)
+            else:
+                loss = loss_fn(logits, yb)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             if config.grad_clip > 0:
