@@ -156,13 +156,11 @@ def test_pose_file_normalised_by_pose_format(tmp_path, rec):
     assert_same(placed, load_clip(tmp_path / "norm2.pose"), rec, atol=2e-4)
 
 
-def test_gislr_parquet_convention(tmp_path, rec):
-    pa = pytest.importorskip("pyarrow", reason="pyarrow is not installed")
+def write_parquet(seq: LandmarkSequence, path) -> None:
+    """``seq``'s hands as a GISLR parquet file (pyarrow, GISLR's columns; absent hands NaN)."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from signvla.data.adapters.gislr import read_parquet_clip
-
-    seq = sign(size=(0, 0))  # GISLR publishes no frame size: aspect 1
     rows = {"frame": [], "row_id": [], "type": [], "landmark_index": [], "x": [], "y": [], "z": []}
     for t in range(len(seq)):
         for slot, name in ((0, "left_hand"), (1, "right_hand")):
@@ -176,33 +174,51 @@ def test_gislr_parquet_convention(tmp_path, rec):
                 rows["x"].append(float(p[0]))
                 rows["y"].append(float(p[1]))
                 rows["z"].append(float(p[2]) + 0.5)
-    pq.write_table(pa.table(rows), tmp_path / "clip.parquet")
+    pq.write_table(pa.table(rows), path)
+
+
+def test_gislr_parquet_convention(tmp_path, rec):
+    pytest.importorskip("pyarrow", reason="pyarrow is not installed")
+    from signvla.data.adapters.gislr import read_parquet_clip
+
+    seq = sign(size=(0, 0))  # GISLR publishes no frame size: aspect 1
+    write_parquet(seq, tmp_path / "clip.parquet")
     back = read_parquet_clip(tmp_path / "clip.parquet")
     assert_same(seq, back, rec)
 
 
-@pytest.mark.parametrize("layout", [1662, 170, 126])
-def test_per_frame_npy_vectors(tmp_path, rec, layout):
-    from signvla.data.adapters.npy import REDUCED_POSE, read_npy_clip
+def npy_take(seq: LandmarkSequence, layout: int) -> np.ndarray:
+    """``seq`` (with a body) as the tutorials' (frames, layout) vectors."""
+    from signvla.data.adapters.npy import REDUCED_POSE
 
-    seq = with_body(sign(size=(0, 0)))
-    # trailing frames without hands cannot be told from padding in a hands-only vector
-    seq = seq.slice(0, int(np.nonzero(seq.present.any(axis=1))[0][-1]) + 1)
+    out = []
     for t in range(len(seq)):
         hands = seq.landmarks[t].reshape(-1).astype(np.float64)
         pose = seq.pose[t]
         body = {1662: np.concatenate([pose.reshape(-1), np.zeros(1404)]),
                 170: pose[list(REDUCED_POSE)].reshape(-1), 126: np.zeros(0)}[layout]
-        v = np.concatenate([body, hands])
+        out.append(np.concatenate([body, hands]))
+    return np.stack(out)
+
+
+def tutorial_sign() -> LandmarkSequence:
+    seq = with_body(sign(size=(0, 0)))
+    # trailing frames without hands cannot be told from padding in a hands-only vector
+    return seq.slice(0, int(np.nonzero(seq.present.any(axis=1))[0][-1]) + 1)
+
+
+@pytest.mark.parametrize("layout", [1662, 170, 126])
+def test_per_frame_npy_vectors(tmp_path, rec, layout):
+    from signvla.data.adapters.npy import read_npy_clip, take_files
+
+    seq = tutorial_sign()
+    for t, v in enumerate(npy_take(seq, layout)):
         assert v.size == layout
         f = tmp_path / "hello" / "0" / f"{t}.npy"
         f.parent.mkdir(parents=True, exist_ok=True)
         np.save(f, v)
     np.save(tmp_path / "hello" / "0" / f"{len(seq)}.npy", np.zeros(layout))  # padding frame
-    from signvla.data.adapters.npy import _natural
-
-    files = sorted((tmp_path / "hello" / "0").glob("*.npy"), key=_natural)
-    back, bad = read_npy_clip(files)
+    back, bad = read_npy_clip(take_files(tmp_path / "hello" / "0"))
     assert bad == 0 and len(back) == len(seq)
     assert_same(seq, back, rec)
 
@@ -232,3 +248,49 @@ def test_recognize_reads_pose_and_mirrors_landmark_files(tmp_path, capsys):
     assert main(["recognize", str(tmp_path / "m.npz"), "--json"]) == 0
     out3 = json.loads(capsys.readouterr().out)
     assert abs(out3["confidence"] - out["confidence"]) > 1e-3 or out3["gloss"] != "YES"
+
+
+def test_recognize_reads_every_landmark_file_a_user_has_alike(tmp_path, capsys):
+    """One sign as each landmark input ``signvla recognize`` takes (our .npz, a .pose, a GISLR
+    .parquet, a tutorial take folder, its frames stacked in one .npy array, a batch of one):
+    the same answer from each; a single frame's .npy and a wrong width are refused by name."""
+    import json
+
+    from signvla.cli import main
+    from signvla.landmarks.pose_format import write_pose
+
+    pytest.importorskip("pyarrow", reason="pyarrow is not installed")
+    seq = tutorial_sign()
+    frames = npy_take(seq, 1662)
+    take = tmp_path / "MP_Data" / "yes" / "0"
+    take.mkdir(parents=True)
+    for t, v in enumerate(frames):
+        np.save(take / f"{t}.npy", v)
+    np.save(tmp_path / "take.npy", frames)
+    np.save(tmp_path / "batch.npy", frames[None])
+    seq.save(tmp_path / "yes.npz")
+    write_pose(seq, tmp_path / "yes.pose")
+    write_parquet(seq, tmp_path / "yes.parquet")
+    got = {}
+    for name in ("yes.npz", "yes.pose", "yes.parquet", "MP_Data/yes/0", "take.npy", "batch.npy"):
+        assert main(["recognize", str(tmp_path / name), "--json"]) == 0, name
+        got[name] = json.loads(capsys.readouterr().out)
+    assert {o["gloss"] for o in got.values()} == {"YES"}, got
+    conf = [o["confidence"] for o in got.values()]
+    assert max(conf) - min(conf) < 2e-3, conf
+    assert got["take.npy"]["confidence"] == got["MP_Data/yes/0"]["confidence"]
+    assert all(o["ood"]["ok"] for o in got.values())
+
+    def refused(path, needle):
+        assert main(["recognize", str(path), "--json"]) == 1
+        out = json.loads(capsys.readouterr().out)
+        assert out["ok"] is False and needle in out["error"], out
+
+    refused(take / "3.npy", f"one frame's vector (1662 values); pass its take folder ({take})")
+    np.save(tmp_path / "wide.npy", np.zeros((30, 100)))
+    refused(tmp_path / "wide.npy", "frame vectors of 100 values; expected one of 1662 (holistic)")
+    np.save(tmp_path / "cube.npy", np.zeros((2, 30, 1662)))
+    refused(tmp_path / "cube.npy", "an array of shape (2, 30, 1662); expected (frames, values)")
+    refused(tmp_path / "gone.parquet", "clip not found")
+    (tmp_path / "bad.parquet").write_bytes(b"PAR1 truncated")
+    refused(tmp_path / "bad.parquet", "cannot read parquet file")

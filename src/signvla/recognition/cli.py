@@ -246,9 +246,9 @@ def cmd_ablate(args: argparse.Namespace) -> dict[str, Any]:
 
 # ---- recognize -----------------------------------------------------------------------------
 def add_recognize_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("clip", metavar="CLIP",
-                   help="a video file, an image folder, a SignVLA .npz landmark file or a "
-                        "pose-format .pose file")
+    from signvla.recognition.predict import LANDMARK_INPUTS
+
+    p.add_argument("clip", metavar="CLIP", help=f"a video file, an image folder, {LANDMARK_INPUTS}")
     p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, metavar="CKPT",
                    help=checkpoint_help())
     p.add_argument("--top", type=int, default=5, help="how many classes to list (default 5)")
@@ -256,6 +256,8 @@ def add_recognize_args(p: argparse.ArgumentParser) -> None:
                    help="MediaPipe solution for videos (default: %(default)s)")
     p.add_argument("--mirrored", action="store_true",
                    help="the video or landmark file is selfie-mirrored (flipped left-right)")
+    p.add_argument("--hand", choices=("left", "right"), default="right",
+                   help="whose hand one-hand (63-value) .npy vectors hold (default: %(default)s)")
 
 
 def cmd_recognize(args: argparse.Namespace) -> dict[str, Any]:
@@ -264,7 +266,7 @@ def cmd_recognize(args: argparse.Namespace) -> dict[str, Any]:
     if args.top < 1:
         raise InputError(f"--top must be >= 1, got {args.top}")
     rec = load_recognizer(args.checkpoint)
-    seq = load_clip(args.clip, args.extractor, args.mirrored)
+    seq = load_clip(args.clip, args.extractor, args.mirrored, args.hand)
     counts = seq.hand_counts()
     if counts["hands0"] == counts["frames"]:
         raise InputError(f"{args.clip}: no hand was detected in any of its {counts['frames']} "

@@ -237,28 +237,46 @@ def load_recognizer(name_or_path: str | os.PathLike = "commands", spec: FeatureS
     return TorchRecognizer(ck.model, ck.vocab, ck.window, spec, ck.meta, path)
 
 
+#: what ``load_clip`` reads besides videos and image folders (the ``recognize`` help)
+LANDMARK_INPUTS = ("a SignVLA .npz landmark file, a pose-format .pose file, a GISLR .parquet "
+                   "file, a take folder of per-frame MediaPipe .npy vectors (DATA/GLOSS/SEQ/) "
+                   "or one .npy array of a take's vectors (frames x 1662, 258, 170, 126 or 63)")
+
+
 def load_clip(path: str | os.PathLike, extractor: str = "hands",
-              mirrored: bool = False) -> LandmarkSequence:
-    """A clip's landmarks in the one coordinate convention (signvla.landmarks.convention): a
-    SignVLA ``.npz`` or a pose-format ``.pose`` file read (``mirrored``: a selfie-mirrored
-    recording, hands swapped and x flipped), anything else (video, image folder) through the
+              mirrored: bool = False, hand: str = "right") -> LandmarkSequence:
+    """A clip's landmarks in the one coordinate convention (signvla.landmarks.convention).
+    Landmark files are read as they are, whatever tool wrote them (:data:`LANDMARK_INPUTS`;
+    ``mirrored``: a selfie-mirrored recording, hands swapped and x flipped; ``hand``: whose
+    hand a one-hand 63-value vector is); anything else (video, image folder) goes through the
     real MediaPipe extractor (signvla.landmarks), which handles ``mirrored`` itself."""
     from signvla.landmarks.convention import canonicalize
 
     p = Path(path)
-    if p.suffix.lower() in (".npz", ".pose"):
-        if p.suffix.lower() == ".pose":
-            from signvla.landmarks.pose_format import read_pose
+    suffix = p.suffix.lower()
+    if suffix in (".npz", ".pose", ".parquet", ".npy") and not p.is_file():
+        raise InputError(f"clip not found: {p}")
+    if suffix == ".pose":
+        from signvla.landmarks.pose_format import read_pose
 
-            if not p.is_file():
-                raise InputError(f"clip not found: {p}")
-            seq = read_pose(p)
-        else:
-            seq = canonicalize(LandmarkSequence.load(p))
+        seq = read_pose(p)
         return seq.mirrored() if mirrored else seq
+    if suffix == ".npz":
+        seq = canonicalize(LandmarkSequence.load(p))
+        return seq.mirrored() if mirrored else seq
+    if suffix == ".parquet":
+        from signvla.data.adapters.gislr import read_parquet_clip
+
+        return read_parquet_clip(p, mirrored=mirrored)
+    if suffix == ".npy":
+        return _npy_clip(p, mirrored, hand)
+    if p.is_dir() and any(p.glob("*.npy")):
+        from signvla.data.adapters.npy import read_npy_clip, take_files
+
+        return read_npy_clip(take_files(p), hand=hand, mirrored=mirrored)[0]
     if not p.exists():
-        raise InputError(f"clip not found: {p} (a video file, an image folder, a .npz "
-                         f"landmark file or a .pose file)")
+        raise InputError(f"clip not found: {p} (a video file, an image folder, "
+                         f"{LANDMARK_INPUTS})")
     from signvla.landmarks.base import extract_clip
     from signvla.landmarks.extractors import ExtractorConfig, make_extractor
     from signvla.sources import open_source
@@ -270,6 +288,25 @@ def load_clip(path: str | os.PathLike, extractor: str = "hands",
         ex.close()
 
 
+def _npy_clip(p: Path, mirrored: bool, hand: str) -> LandmarkSequence:
+    """One ``.npy`` file: a take's (frames, values) array; a single frame's vector is refused
+    with a pointer to its take folder (a sign is a movement, not one frame)."""
+    import numpy as np
+
+    from signvla.data.adapters.npy import LAYOUTS, frames_to_sequence
+
+    try:
+        arr = np.load(p, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot read {p}: {exc}") from None
+    if arr.ndim == 1 and arr.size in LAYOUTS:
+        raise InputError(f"{p} is one frame's vector ({arr.size} values); pass its take folder "
+                         f"({p.parent}), which holds the take's frames")
+    if arr.ndim == 3 and arr.shape[0] == 1:  # a batch of one take, as tutorials predict on
+        arr = arr[0]
+    return frames_to_sequence(arr, str(p), hand, mirrored)[0]
+
+
 __all__ = ["DEFAULT_CHECKPOINT", "EMBEDDED", "MIX_FORMAT", "checkpoint_help", "checkpoint_vocab",
-           "is_mixture", "read_mixture", "Recognizer", "TorchRecognizer", "embedded_dir", "load_clip",
+           "is_mixture", "LANDMARK_INPUTS", "read_mixture", "Recognizer", "TorchRecognizer", "embedded_dir", "load_clip",
            "load_recognizer", "resolve_checkpoint"]

@@ -108,14 +108,29 @@ def read_npy_clip(files: list[Path], hand: str = "right", mirrored: bool = False
     if len({v.size for v in vecs}) > 1:
         raise InputError(f"frames of different lengths {sorted({v.size for v in vecs})} "
                          f"in {files[0].parent}")
-    frames = np.stack(vecs)
+    return frames_to_sequence(np.stack(vecs), str(files[0].parent), hand, mirrored, fps, meta)
+
+
+def frames_to_sequence(frames: np.ndarray, source: str, hand: str = "right",
+                       mirrored: bool = False, fps: float = 30.0, meta: dict | None = None
+                       ) -> tuple[LandmarkSequence, int]:
+    """``(T, D)`` per-frame vectors of one take (a layout of the table above) as a
+    LandmarkSequence in the one convention; (sequence, implausible frame count)."""
+    frames = np.asarray(frames, np.float64)
+    choices = ", ".join(f"{k} ({v})" for k, v in LAYOUTS.items())
+    if frames.ndim != 2:
+        raise InputError(f"{source}: an array of shape {tuple(frames.shape)}; expected (frames, "
+                         f"values) with values one of {choices}")
+    if frames.shape[1] not in LAYOUTS:
+        raise InputError(f"{source}: frame vectors of {frames.shape[1]} values; expected one of "
+                         f"{choices}")
     if not np.isfinite(frames).all():
         frames = np.nan_to_num(frames, nan=0.0, posinf=0.0, neginf=0.0)
     keep = len(frames)
     while keep > 0 and not frames[keep - 1].any():  # trailing padding
         keep -= 1
     if keep == 0:
-        raise InputError(f"{files[0].parent}: every frame is zeros (no landmarks)")
+        raise InputError(f"{source}: every frame is zeros (no landmarks)")
     # a one-hand vector names the signer's hand; a mirrored recording shows it in the other
     # slot, which mirrored() below swaps back
     slot_hand = ("left" if hand == "right" else "right") if mirrored else hand
@@ -123,7 +138,7 @@ def read_npy_clip(files: list[Path], hand: str = "right", mirrored: bool = False
     bad = implausible_frames(hands)
     present = ~(hands == 0.0).all(axis=(2, 3))
     seq = LandmarkSequence(hands.astype(np.float32), present, present.astype(np.float32), None,
-                           fps, str(files[0].parent), f"{EXTRACTOR}-{LAYOUTS[frames.shape[1]]}",
+                           fps, source, f"{EXTRACTOR}-{LAYOUTS[frames.shape[1]]}",
                            (0, 0), dict(meta or {}),
                            None if pose is None else pose.astype(np.float32))
     if mirrored:
@@ -131,10 +146,15 @@ def read_npy_clip(files: list[Path], hand: str = "right", mirrored: bool = False
     return canonicalize(seq), bad
 
 
+def take_files(folder: Path) -> list[Path]:
+    """A take folder's per-frame files, in natural frame order (2.npy before 10.npy)."""
+    return sorted(Path(folder).glob("*.npy"), key=_natural)
+
+
 def _clips(gloss_dir: Path, clip_frames: int) -> list[tuple[str, list[Path]]]:
     seq_dirs = sorted((d for d in gloss_dir.iterdir() if d.is_dir()), key=_natural)
     if seq_dirs:
-        return [(d.name, sorted(d.glob("*.npy"), key=_natural)) for d in seq_dirs]
+        return [(d.name, take_files(d)) for d in seq_dirs]
     flat = sorted(gloss_dir.glob("*.npy"), key=_natural)
     return [(f"{i // clip_frames:04d}", flat[i:i + clip_frames])
             for i in range(0, len(flat) - clip_frames + 1, clip_frames)]
