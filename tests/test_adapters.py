@@ -506,3 +506,32 @@ def test_folder_of_pose_files_evaluates_without_extraction(tmp_path, capsys):
                  "--split", "all", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["samples"] == 6 and out["top1"] >= 50 and out["ood"]["flagged_clips"] == 0
+
+
+RAW_LAYOUTS = {  # kind -> files (relative paths) of a tiny corpus in that upstream layout
+    "asl-citizen": ["splits/train.csv", "videos/1.mp4"],
+    "wlasl": ["WLASL_v0.3.json", "videos/00001.mp4"],
+    "gislr": ["train_new_csv.csv", "train_landmark_files/1/2.parquet"],
+    "npy": ["MP_Data_yes/0/0.npy", "no/0/0.npy"],
+    "folder": ["yes/take1.mp4", "no/take1.mp4"],
+}
+
+
+@pytest.mark.parametrize("kind", sorted(RAW_LAYOUTS))
+def test_a_raw_corpus_given_as_a_data_set_names_the_convert_command(tmp_path, kind):
+    from signvla.data.adapters import guess_kind
+
+    root = tmp_path / "corpus"
+    for rel in RAW_LAYOUTS[kind]:
+        f = root / rel
+        f.parent.mkdir(parents=True, exist_ok=True)
+        f.write_text("path,participant_id,sequence_id,sign\n" if f.suffix == ".csv" else "x")
+    assert guess_kind(root) == kind
+    with pytest.raises(InputError) as e:
+        SignDataset.open(root)
+    assert f"convert it with 'signvla dataset {kind} {root} --out DIR'" in str(e.value)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert guess_kind(empty) is None and guess_kind(tmp_path / "absent") is None
+    with pytest.raises(InputError, match=r"create one with 'signvla synth' or 'signvla dataset'"):
+        SignDataset.open(empty)

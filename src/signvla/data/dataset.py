@@ -63,8 +63,10 @@ class SignDataset:
             raise InputError(f"no such folder: {root} (a SignVLA dataset folder with splits.csv; "
                              f"create one with 'signvla synth' or 'signvla dataset')")
         if not path.is_file():
+            from signvla.data.adapters import convert_hint
+
             raise InputError(f"{root} is not a SignVLA dataset: {path} not found "
-                             f"(create one with 'signvla synth' or 'signvla dataset')")
+                             f"{convert_hint(root)}")
         with open(path, newline="", encoding="utf-8") as f:
             reader = csv.DictReader(f)
             need = {"Participant ID", "Gloss", "split"}
