@@ -123,6 +123,8 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--confirm", choices=("yes", "none"), default="yes",
                    help="'yes': commands wait for the YES sign")
     p.add_argument("--mirrored", action="store_true", help="frames are selfie-mirrored")
+    p.add_argument("--left-handed", action="store_true",
+                   help="the signer's dominant hand is the left: the model reads mirrored windows, LEFT and RIGHT swapped back")
     p.add_argument("--headless", action="store_true", help="no window; write --out instead")
     p.add_argument("--out", default=None, metavar="FILE",
                    help="write the side-by-side MP4 to this file (.mp4)")

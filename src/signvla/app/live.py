@@ -42,7 +42,8 @@ def run_live(args: argparse.Namespace) -> dict[str, Any]:
     src = open_source(args.source)
     w, h = src.size
     pipeline = build_pipeline(args.checkpoint, args.suite, "live", args.confirm,
-                              mirrored=args.mirrored, aspect=w / h if w and h else 1.0)
+                              mirrored=args.mirrored, aspect=w / h if w and h else 1.0,
+                              left_handed=args.left_handed)
     policy = make_policy(args.policy)
     env = make_env(args.suite, args.task, sim_config_for(policy.metadata))
     controller = RobotController(env, policy, InstructionSlot(), RuntimeConfig())

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 def build_pipeline(checkpoint: str, scene: str, preset: str, confirm: str, stride: int = 1,
                    threshold: float | None = None, mirrored: bool = False, aspect: float = 1.0,
-                   pipelined: bool = True):
+                   pipelined: bool = True, left_handed: bool = False):
     """The standard sign side: MediaPipe Hands + recognizer + paper buffer + YES/NO/STOP.
 
     ``pipelined`` is what :meth:`~signvla.stream.live.SignPipeline.run` does by default: the
     landmarks of frame t+1 on their own thread while frame t goes through features / model /
-    buffer (False: every stage on the caller's thread)."""
+    buffer (False: every stage on the caller's thread). ``left_handed``: the recognizer reads
+    a left-handed signer (:mod:`signvla.recognition.handedness`)."""
     from signvla.landmarks.extractors import ExtractorConfig, make_extractor
     from signvla.language.session import ControlSession, get_control_preset
     from signvla.recognition.predict import load_recognizer
@@ -23,7 +24,7 @@ def build_pipeline(checkpoint: str, scene: str, preset: str, confirm: str, strid
     from signvla.stream.recognizer import StreamConfig
     from signvla.stream.stabilizer import get_preset
 
-    rec = load_recognizer(checkpoint, threads=1)
+    rec = load_recognizer(checkpoint, threads=1, left_handed=left_handed)
     overrides = {} if threshold is None else {"threshold": threshold}
     stab = get_preset(preset, **overrides)
     session = ControlSession(scene, get_control_preset("confirm" if confirm == "yes"

@@ -30,6 +30,8 @@ def add_stream_args(p: argparse.ArgumentParser) -> None:
                    help="'yes': commands wait for the YES sign; 'none': execute at once")
     p.add_argument("--mirrored", action="store_true",
                    help="the frames are selfie-mirrored (most webcam previews are not)")
+    p.add_argument("--left-handed", action="store_true",
+                   help="the signer's dominant hand is the left: the model reads mirrored windows, LEFT and RIGHT swapped back")
     p.add_argument("--top", type=int, default=3, help="probabilities shown per frame")
     p.add_argument("--headless", action="store_true", help="no window (for servers)")
     p.add_argument("--out", default=None, metavar="FILE",
@@ -56,7 +58,7 @@ def cmd_stream(args: argparse.Namespace) -> dict:
     w, h = src.size
     pipe = build_pipeline(args.checkpoint, args.scene, args.preset, args.confirm, args.stride,
                           args.threshold, args.mirrored, aspect=(w / h) if w and h else 1.0,
-                          pipelined=not args.sequential)
+                          pipelined=not args.sequential, left_handed=args.left_handed)
     show = not args.headless
     if show and not os.environ.get("DISPLAY"):
         warn("no DISPLAY: running headless (use --out to write the annotated video)")

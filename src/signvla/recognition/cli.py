@@ -122,11 +122,12 @@ def cmd_train(args: argparse.Namespace) -> dict[str, Any]:
 
 # ---- evaluate ------------------------------------------------------------------------------
 def _evaluate_and_report(ckpt: str, clips, report: str | None, title: str = "",
-                         synthetic: bool | None = None) -> dict[str, Any]:
+                         synthetic: bool | None = None, left_handed: bool = False
+                         ) -> dict[str, Any]:
     from signvla.recognition.evaluate import evaluate_clips, table2, write_report
     from signvla.recognition.predict import load_recognizer
 
-    rec = load_recognizer(ckpt)
+    rec = load_recognizer(ckpt, left_handed=left_handed)
     ev = evaluate_clips(rec, clips)
     res = {**ev.to_dict(), "checkpoint": str(rec.path), "model": rec.kind,
            "vocab": rec.vocab.name}
@@ -160,6 +161,8 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> None:
                    help="split to evaluate, or all of them (default: %(default)s)")
     p.add_argument("--report", metavar="DIR",
                    help="write report.json, table2.md, per_class.csv, confusion.png here")
+    p.add_argument("--left-handed", action="store_true",
+                   help="the signer's dominant hand is the left: the model reads mirrored windows, LEFT and RIGHT swapped back")
 
 
 def cmd_evaluate(args: argparse.Namespace) -> dict[str, Any]:
@@ -176,8 +179,10 @@ def cmd_evaluate(args: argparse.Namespace) -> dict[str, Any]:
                          f"{vocab.name!r}")
     from signvla.recognition.data import is_synthetic
 
-    res = _evaluate_and_report(str(path), clips, args.report, synthetic=is_synthetic(ds))
+    res = _evaluate_and_report(str(path), clips, args.report, synthetic=is_synthetic(ds),
+                               left_handed=args.left_handed)
     res["split"] = args.split
+    res["left_handed"] = args.left_handed
     return {"ok": True, **res}
 
 
@@ -256,6 +261,8 @@ def add_recognize_args(p: argparse.ArgumentParser) -> None:
                    help="MediaPipe solution for videos (default: %(default)s)")
     p.add_argument("--mirrored", action="store_true",
                    help="the video or landmark file is selfie-mirrored (flipped left-right)")
+    p.add_argument("--left-handed", action="store_true",
+                   help="the signer's dominant hand is the left: the model reads mirrored windows, LEFT and RIGHT swapped back")
     p.add_argument("--hand", choices=("left", "right"), default="right",
                    help="whose hand one-hand (63-value) .npy vectors hold (default: %(default)s)")
 
@@ -265,7 +272,7 @@ def cmd_recognize(args: argparse.Namespace) -> dict[str, Any]:
 
     if args.top < 1:
         raise InputError(f"--top must be >= 1, got {args.top}")
-    rec = load_recognizer(args.checkpoint)
+    rec = load_recognizer(args.checkpoint, left_handed=args.left_handed)
     seq = load_clip(args.clip, args.extractor, args.mirrored, args.hand)
     counts = seq.hand_counts()
     if counts["hands0"] == counts["frames"]:
@@ -287,4 +294,5 @@ def cmd_recognize(args: argparse.Namespace) -> dict[str, Any]:
     return {"ok": True, "clip": str(args.clip), "checkpoint": str(rec.path),
             "gloss": top[0][0], "confidence": top[0][1],
             "top": [{"gloss": g, "prob": p} for g, p in top], "frames": counts,
-            "convention": seq.meta.get("convention"), "ood": ood.to_dict()}
+            "convention": seq.meta.get("convention"), "ood": ood.to_dict(),
+            "left_handed": args.left_handed}

@@ -129,9 +129,17 @@ def check_features(stats: tuple[np.ndarray, np.ndarray] | None, features: np.nda
     return rep
 
 
+def model_view(recognizer: Any, features: np.ndarray) -> np.ndarray:
+    """The features as the recognizer's model sees them: a wrapper that transforms its input
+    (the left-handed reading mirrors it) says how with ``view_features``."""
+    view = getattr(recognizer, "view_features", None)
+    return view(features) if view is not None else features
+
+
 def check_clip(recognizer: Any, features: np.ndarray) -> OODReport:
     """The verdict on a clip's features for a recognizer (anything with a torch ``model``)."""
-    return check_features(training_statistics(getattr(recognizer, "model", None)), features)
+    return check_features(training_statistics(getattr(recognizer, "model", None)),
+                          model_view(recognizer, features))
 
 
 def check_window(recognizer: Any, window: np.ndarray, mask: np.ndarray) -> OODReport:
@@ -182,6 +190,7 @@ class OODMonitor:
 
     def __init__(self, recognizer: Any, every: int = 32, warn: Any = None) -> None:
         self.stats = training_statistics(getattr(recognizer, "model", None))
+        self._view = getattr(recognizer, "view_features", None)
         self.every = max(2, int(every))
         self._buf: list[np.ndarray] = []
         self.warned: set[str] = set()
@@ -202,7 +211,8 @@ class OODMonitor:
             self._buf.append(f)
         if len(self._buf) < self.every:
             return []
-        rep = check_features(self.stats, np.stack(self._buf))
+        block = np.stack(self._buf)
+        rep = check_features(self.stats, self._view(block) if self._view is not None else block)
         self._buf = []
         self.reports.append(rep)
         new = []

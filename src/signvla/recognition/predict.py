@@ -214,13 +214,19 @@ def checkpoint_vocab(name_or_path: str | os.PathLike) -> Vocabulary:
 
 
 def load_recognizer(name_or_path: str | os.PathLike = "commands", spec: FeatureSpec = FEATURES_V1,
-                    threads: int | None = None) -> TorchRecognizer:
+                    threads: int | None = None, left_handed: bool = False) -> TorchRecognizer:
     """Load a recognizer from a checkpoint file or an embedded name, checking the feature spec.
 
     A ``.json`` file is a mixture of two checkpoints (:mod:`signvla.recognition.mixture`).
-    ``threads`` sets torch's intra-op threads (1 is fastest for one window at batch 1)."""
+    ``threads`` sets torch's intra-op threads (1 is fastest for one window at batch 1).
+    ``left_handed``: read a left-handed signer (mirrored windows, LEFT/RIGHT swapped back;
+    :mod:`signvla.recognition.handedness`)."""
     from signvla.recognition.checkpoint import load_checkpoint
 
+    if left_handed:
+        from signvla.recognition.handedness import LeftHandedRecognizer
+
+        return LeftHandedRecognizer(load_recognizer(name_or_path, spec, threads))  # type: ignore[return-value]
     path = resolve_checkpoint(name_or_path)
     if is_mixture(path):
         from signvla.recognition.mixture import MixtureRecognizer

@@ -35,6 +35,8 @@ def add_serve_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--init-state", type=int, default=0, help="fixed init state of the task")
     p.add_argument("--policy", default="scripted", help=policy_help() + " (default scripted)")
     p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help=checkpoint_help())
+    p.add_argument("--left-handed", action="store_true",
+                   help="the signer's dominant hand is the left: the model reads mirrored windows, LEFT and RIGHT swapped back")
     p.add_argument("--preset", default="live",
                    help="stability buffer preset (default live: the paper's + no double commits)")
     p.add_argument("--confirm", choices=("yes", "none"), default="yes",
@@ -54,7 +56,8 @@ def config_from_args(args: argparse.Namespace) -> ServeConfig:
     try:
         return ServeConfig(host=args.host, port=args.port, token=token, suite=args.suite,
                            task=args.task, init_state=args.init_state, policy=args.policy,
-                           checkpoint=args.checkpoint, preset=args.preset, confirm=args.confirm,
+                           checkpoint=args.checkpoint, left_handed=args.left_handed,
+                           preset=args.preset, confirm=args.confirm,
                            view_fps=args.view_fps, view_size=args.view_size,
                            max_in_flight=args.max_in_flight, pipelined=not args.sequential)
     except ValueError as exc:

@@ -19,6 +19,8 @@ class ServeConfig:
     init_state: int = 0  # fixed init state of the task
     policy: str = "scripted"  # any policy name (signvla.policy.registry)
     checkpoint: str = "signs"  # recognizer checkpoint path or embedded name (signs: the live model)
+    left_handed: bool = False  # the signer's dominant hand is the left (mirrored windows,
+    #   LEFT/RIGHT swapped back: signvla.recognition.handedness)
     preset: str = "live"  # stability buffer preset (live: the paper's + no double commits)
     confirm: str = "yes"  # "yes": commands wait for YES; "none": execute at once
     view_fps: float = 4.0  # robot camera frames per second sent to the page

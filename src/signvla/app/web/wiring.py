@@ -43,7 +43,7 @@ def build_runtime(config: ServeConfig):
 
     try:
         pipeline = build_pipeline(config.checkpoint, config.suite, config.preset, config.confirm,
-                                  aspect=640 / 480)
+                                  aspect=640 / 480, left_handed=config.left_handed)
     except KeyError as exc:
         raise InputError(str(exc.args[0])) from None
     adapter = RateAdapter(pipeline, config.grid_fps, config.max_gap_s)
