@@ -105,3 +105,25 @@ def test_cli_left_handed_flags(tmp_path, capsys):
         with pytest.raises(SystemExit):
             main(cmd)
         assert "--left-handed" in capsys.readouterr().out
+
+
+def test_a_pipeline_switched_to_the_left_handed_reading_reads_like_a_fresh_one():
+    from signvla.data.synth import generate_stream
+    from signvla.errors import InputError
+    from signvla.stream.live import SignPipeline
+    from signvla.stream.stabilizer import get_preset
+
+    rec = load_recognizer("signs", threads=1)
+    lefty = LeftHandedRecognizer(rec)
+    first = generate_stream("UP YES", signer=105, seed=0, noise="mediapipe").truth
+    second = generate_stream("PICK CUP", signer=105, seed=1, noise="mediapipe").truth.mirrored()
+    pipe = SignPipeline(None, rec, get_preset("live"))
+    pipe.process_sequence(first)
+    before = [c.gloss for c in pipe.commits]
+    pipe.set_recognizer(lefty)
+    pipe.process_sequence(second)
+    fresh = SignPipeline(None, lefty, get_preset("live"))
+    fresh.process_sequence(second)
+    assert before and [c.gloss for c in pipe.commits][len(before):] == [c.gloss for c in fresh.commits]
+    with pytest.raises(InputError, match="same vocabulary and window"):
+        pipe.set_recognizer(load_recognizer("commands"))

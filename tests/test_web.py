@@ -445,6 +445,36 @@ def test_one_controlling_page_and_dead_mans_stop(served):
 @pytest.mark.sim
 @pytest.mark.mediapipe
 @pytest.mark.slow
+def test_left_hand_switch_changes_the_reading_and_says_so(served):
+    """{"type": "hand"} switches the sign side to the left-handed reading of the same model
+    (and back); the welcome of the next page says which reading is on; a bad value is refused."""
+    from signvla.recognition.handedness import LeftHandedRecognizer
+
+    _wait_idle(served)
+    base = served.app.runtime.pipeline.streamer.recognizer
+    with _ws(served) as ws:
+        assert _recv_json(ws, "welcome")["left_handed"] is False
+        ws.send(json.dumps({"type": "hand", "left": True}))
+        assert _recv_json(ws, "hand")["left_handed"] is True
+        rec = served.app.runtime.pipeline.streamer.recognizer
+        assert isinstance(rec, LeftHandedRecognizer) and rec.inner is base
+        ws.send(json.dumps({"type": "hand", "left": "yes"}))
+        d = _recv_json(ws, "error")
+        assert d["about"] == "hand" and "must be true or false" in d["error"]
+        ws.send(FRAME_HEADER.pack(1, 3, 10.0) + _jpeg(640, 480))  # frames still flow
+        assert _recv_json(ws, "frame")["seq"] == 3
+    _wait_idle(served)
+    with _ws(served) as ws:
+        assert _recv_json(ws, "welcome")["left_handed"] is True
+        ws.send(json.dumps({"type": "hand", "left": False}))
+        assert _recv_json(ws, "hand")["left_handed"] is False
+    assert served.app.runtime.pipeline.streamer.recognizer is base
+
+
+@pytest.mark.network
+@pytest.mark.sim
+@pytest.mark.mediapipe
+@pytest.mark.slow
 def test_stop_drops_queued_frames(served):
     """Frames captured before STOP must not confirm anything after it: STOP answers the
     queued ones as dropped (the frame being consumed finishes; with the pipelined server, one
@@ -750,6 +780,14 @@ def test_stop_button_and_keyboard_stop_the_robot(served, chromium_path):
             page = ctx.new_page()
             page.goto(f"http://127.0.0.1:{served.port}/?token={TOKEN}&camera=off")
             page.wait_for_function("() => window.signvla && window.signvla.ready", timeout=60000)
+            # the left-hand switch reaches the sign side, and back (then R, Y, Space as keys)
+            for want in (True, False):
+                page.click("#lefty")
+                end = time.monotonic() + 20
+                while served.app.left_handed() is not want:
+                    assert time.monotonic() < end, f"the left-hand switch did not reach {want}"
+                    time.sleep(0.05)
+                assert page.is_checked("#lefty") is want
             page.keyboard.press("r")  # R: robot back to its start state
             end = time.monotonic() + 30
             while not any(e.get("event") == "SceneReset"

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from signvla.errors import InputError
 from signvla.landmarks.base import FrameLandmarks
 from signvla.stream.recognizer import StreamConfig, StreamingRecognizer
 from signvla.stream.stabilizer import BufferStabilizer, CommitEvent, StabilizerConfig
@@ -87,6 +88,20 @@ class SignPipeline:
         if p is None:
             return []
         return [(self.vocab.glosses[i], float(p[i])) for i in np.argsort(p)[::-1][:k]]
+
+    def set_recognizer(self, recognizer) -> None:
+        """Read with ``recognizer`` from the next frame on: another reading of the same
+        classes and window (the web app's left-handed switch). The streaming window and the
+        buffer's votes start afresh, so no window or vote mixes the two readings; commits and
+        the session stay."""
+        if list(recognizer.vocab.glosses) != list(self.vocab.glosses) or \
+                int(recognizer.window) != self.streamer.window:
+            raise InputError("set_recognizer needs the same vocabulary and window as the "
+                             "pipeline's recognizer")
+        old = self.streamer
+        self.streamer = StreamingRecognizer(recognizer, old.config, old._features.aspect)
+        self.stabilizer.reset()
+        self._last_probs = None
 
     def reset(self) -> None:
         self.streamer.reset()

@@ -126,6 +126,10 @@
         }
         return;
       case "robot": return renderRobot(m);
+      case "hand":
+        $("lefty").checked = !!m.left_handed;
+        announce(m.left_handed ? "Reading a left-handed signer." : "Reading a right-handed signer.", false);
+        return;
       case "error":
         if (m.seq !== undefined) ack(m.seq);
         if (m.dropped) { S.dropped++; return; }
@@ -154,6 +158,7 @@
     $("task").textContent = "On the table: " + (t.objects ? t.objects.join(", ") : "?") +
       ". This scene's task: \u201c" + (t.instruction || "?") + "\u201d (suite " + t.suite +
       ", task " + t.task + "; policy " + m.policy + ").";
+    $("lefty").checked = !!m.left_handed;
     const dl = $("gloss-list");
     dl.textContent = "";
     (m.glosses || []).filter((g) => g !== "IDLE").forEach((g) => {
@@ -512,6 +517,9 @@
   $("reset").addEventListener("click", reset);
   $("mirror").addEventListener("change", (e) => {
     $("stage").classList.toggle("mirrored", e.target.checked);
+  });
+  $("lefty").addEventListener("change", (e) => {
+    if (!send({ type: "hand", left: e.target.checked })) e.target.checked = !e.target.checked;
   });
   $("typed-form").addEventListener("submit", (e) => {
     e.preventDefault();

@@ -11,6 +11,7 @@ Protocol (never pickle; JSON for control, binary for images)::
                                {"type": "yes"} {"type": "no"} {"type": "stop"}
                                {"type": "gloss", "gloss": "PICK"}  typed gloss (keyboard fallback)
                                {"type": "reset"}                   robot back to its start state
+                               {"type": "hand", "left": true}      read a left-handed signer
                                {"type": "ping"}
     server -> browser  text    welcome / status / frame (landmarks, top-k, commits, session
                                state, seq ack) / state / robot / error / pong

@@ -245,13 +245,16 @@ class WebServer:
             elif kind == "reset":
                 out = await loop.run_in_executor(app.worker, app.reset_scene)
                 await self._send(ws, out)
+            elif kind == "hand":
+                out = await loop.run_in_executor(app.worker, app.set_left_handed, d.get("left"))
+                await self._send(ws, out)
             elif kind == "hello":
                 await self._send(ws, app.welcome())
             elif kind == "ping":
                 await self._send(ws, {"type": "pong", "t": d.get("t")})
             else:
                 await self._error(ws, f"unknown message type {kind!r}; choose one of: hello, "
-                                      f"yes, no, stop, gloss, reset, ping")
+                                      f"yes, no, stop, gloss, reset, hand, ping")
         except InputError as exc:  # "about": the page shows it next to what caused it
             await self._error(ws, str(exc), about=kind)
         except Exception as exc:  # a bug must not take the server down; say what happened

@@ -94,7 +94,8 @@ class WebApp:
                 "limits": {"max_frame_bytes": self.config.max_frame_bytes,
                            "max_in_flight": self.config.max_in_flight,
                            "max_text_bytes": self.config.max_text_bytes},
-                "synthetic_note": "the embedded recognizer is trained on a synthetic signer"}
+                "synthetic_note": "the embedded recognizer is trained on a synthetic signer",
+                "left_handed": self.left_handed()}
 
     def robot_state(self) -> dict:
         rt = self.runtime
@@ -197,6 +198,30 @@ class WebApp:
         rt = self.runtime
         grid = getattr(rt.pipeline, "last_time", 0.0) if rt is not None else 0.0
         return max(self.last_t, float(grid), 0.0)
+
+    def left_handed(self) -> bool:
+        """Whether the sign side reads a left-handed signer now."""
+        from signvla.recognition.handedness import LeftHandedRecognizer
+
+        rt = self.runtime
+        return rt is not None and isinstance(rt.pipeline.streamer.recognizer, LeftHandedRecognizer)
+
+    def set_left_handed(self, left: bool) -> dict:
+        """The page's "I sign with my left hand" switch, on the sign-side thread: the same
+        model read on mirrored windows (signvla.recognition.handedness) from the next frame on."""
+        from signvla.recognition.handedness import LeftHandedRecognizer
+
+        rt = self.runtime
+        if rt is None:
+            raise InputError(self.load_error or "the runtime is still starting; try again shortly")
+        if not isinstance(left, bool):
+            raise InputError(f'"left" must be true or false, got {left!r}')
+        pipe = rt.pipeline
+        cur = pipe.streamer.recognizer
+        base = cur.inner if isinstance(cur, LeftHandedRecognizer) else cur
+        if left != isinstance(cur, LeftHandedRecognizer):
+            pipe.set_recognizer(LeftHandedRecognizer(base) if left else base)
+        return {"type": "hand", "left_handed": self.left_handed()}
 
     def feed_gloss(self, gloss: str, typed: bool = True) -> dict:
         """A gloss from a button or the keyboard, through the same session as signed ones."""
