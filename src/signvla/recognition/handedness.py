@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from signvla.recognition.predict import WindowReader
+
 #: glosses whose meaning is a side of the signing space: mirroring swaps each pair
 LATERAL_PAIRS: tuple[tuple[str, str], ...] = (("LEFT", "RIGHT"),)
 
@@ -32,7 +34,7 @@ def lateral_permutation(glosses: list[str] | tuple[str, ...]) -> np.ndarray:
     return perm
 
 
-class LeftHandedRecognizer:
+class LeftHandedRecognizer(WindowReader):
     """A :class:`signvla.recognition.predict.Recognizer` for a left-handed signer: the wrapped
     recognizer on mirrored windows, its lateral pairs swapped back."""
 
@@ -63,23 +65,8 @@ class LeftHandedRecognizer:
         p = self.inner.predict_proba_batch(self.spec.mirror(windows), masks)
         return np.asarray(p)[:, self._perm]
 
-    def predict_proba(self, window: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        return self.predict_proba_batch(np.asarray(window)[None], np.asarray(mask)[None])[0]
-
     def attention(self, window: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
         return self.inner.attention(self.spec.mirror(window), mask)
-
-    def predict_features(self, features: np.ndarray) -> np.ndarray:
-        from signvla.recognition.sequence import to_window
-
-        w, m = to_window(features, self.window)
-        return self.predict_proba(w, m)
-
-    def predict_sequence(self, seq: Any) -> np.ndarray:
-        return self.predict_features(self.spec.compute(seq))
-
-    def top_k(self, probs: np.ndarray, k: int = 5) -> list[tuple[str, float]]:
-        return self.inner.top_k(probs, k)
 
 
 __all__ = ["LATERAL_PAIRS", "LeftHandedRecognizer", "lateral_permutation"]

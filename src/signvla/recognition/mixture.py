@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from signvla.errors import InputError
+from signvla.recognition.predict import WindowReader
 
 #: how the gate's command mass is split (see :func:`combine`)
 RULES = ("poe", "mass", "mass_idle", "top", "rank")
@@ -120,7 +121,7 @@ def fit_temperature(recognizer: Any, clips: Any, batch: int = 256) -> tuple[floa
     return best, nll
 
 
-class MixtureRecognizer:
+class MixtureRecognizer(WindowReader):
     """A :class:`signvla.recognition.predict.Recognizer` over the gate's vocabulary from a gate
     and an expert recognizer (same window length and features)."""
 
@@ -165,23 +166,8 @@ class MixtureRecognizer:
             q /= q.sum(axis=1, keepdims=True)
         return combine(p, q, *self._idx, rule=self.rule)
 
-    def predict_proba(self, window: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        return self.predict_proba_batch(np.asarray(window)[None], np.asarray(mask)[None])[0]
-
     def attention(self, window: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
         return self.gate.attention(window, mask)
-
-    def predict_features(self, features: np.ndarray) -> np.ndarray:
-        from signvla.recognition.sequence import to_window
-
-        w, m = to_window(features, self.window)
-        return self.predict_proba(w, m)
-
-    def predict_sequence(self, seq: Any) -> np.ndarray:
-        return self.predict_features(self.spec.compute(seq))
-
-    def top_k(self, probs: np.ndarray, k: int = 5) -> list[tuple[str, float]]:
-        return self.gate.top_k(probs, k)
 
 
 __all__ = ["RULES", "TEMPERATURES", "MixtureRecognizer", "combine", "fit_temperature"]

@@ -39,7 +39,38 @@ class Recognizer(Protocol):
         ...
 
 
-class TorchRecognizer:
+class WindowReader:
+    """What every recognizer derives from its ``predict_proba_batch``: one window, a whole
+    clip, a landmark clip, the top classes. Shared by the checkpointed model and the
+    recognizers that wrap others (a mixture, the left-handed reading), so each of them only
+    says how it turns a batch of windows into probabilities."""
+
+    vocab: Vocabulary
+    window: int
+    spec: FeatureSpec
+
+    def predict_proba_batch(self, windows: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def predict_proba(self, window: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        return self.predict_proba_batch(np.asarray(window)[None], np.asarray(mask)[None])[0]
+
+    def predict_features(self, features: np.ndarray) -> np.ndarray:
+        """(C,) probabilities for a whole clip's features (n, D), windowed by to_window."""
+        w, m = to_window(features, self.window)
+        return self.predict_proba(w, m)
+
+    def predict_sequence(self, seq: LandmarkSequence) -> np.ndarray:
+        """(C,) probabilities for a landmark clip."""
+        return self.predict_features(self.spec.compute(seq))
+
+    def top_k(self, probs: np.ndarray, k: int = 5) -> list[tuple[str, float]]:
+        k = max(1, min(int(k), len(self.vocab)))
+        order = np.argsort(-np.asarray(probs), kind="stable")[:k]
+        return [(self.vocab.glosses[i], float(probs[i])) for i in order]
+
+
+class TorchRecognizer(WindowReader):
     """A :class:`Recognizer` backed by a checkpointed PyTorch model (CPU, inference mode)."""
 
     def __init__(self, model, vocab: Vocabulary, window: int, spec: FeatureSpec = FEATURES_V1,
@@ -87,28 +118,10 @@ class TorchRecognizer:
         p = np.exp(z)
         return (p / p.sum(axis=1, keepdims=True)).astype(np.float32)
 
-    def predict_proba(self, window: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        return self.predict_proba_batch(np.asarray(window)[None], np.asarray(mask)[None])[0]
-
     def attention(self, window: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
         """(T,) attention weights of one window (None for the plain LSTM)."""
         _, alpha = self.logits_batch(np.asarray(window)[None], np.asarray(mask)[None], True)
         return None if alpha is None else alpha[0]
-
-    # ---- clips -----------------------------------------------------------------------------
-    def predict_features(self, features: np.ndarray) -> np.ndarray:
-        """(C,) probabilities for a whole clip's features (n, D), windowed by to_window."""
-        w, m = to_window(features, self.window)
-        return self.predict_proba(w, m)
-
-    def predict_sequence(self, seq: LandmarkSequence) -> np.ndarray:
-        """(C,) probabilities for a landmark clip."""
-        return self.predict_features(self.spec.compute(seq))
-
-    def top_k(self, probs: np.ndarray, k: int = 5) -> list[tuple[str, float]]:
-        k = max(1, min(int(k), len(self.vocab)))
-        order = np.argsort(-np.asarray(probs), kind="stable")[:k]
-        return [(self.vocab.glosses[i], float(probs[i])) for i in order]
 
 
 # ---- embedded checkpoints ------------------------------------------------------------------
@@ -314,5 +327,5 @@ def _npy_clip(p: Path, mirrored: bool, hand: str) -> LandmarkSequence:
 
 
 __all__ = ["DEFAULT_CHECKPOINT", "EMBEDDED", "MIX_FORMAT", "checkpoint_help", "checkpoint_vocab",
-           "is_mixture", "LANDMARK_INPUTS", "read_mixture", "Recognizer", "TorchRecognizer", "embedded_dir", "load_clip",
+           "is_mixture", "LANDMARK_INPUTS", "read_mixture", "WindowReader", "Recognizer", "TorchRecognizer", "embedded_dir", "load_clip",
            "load_recognizer", "resolve_checkpoint"]
