@@ -80,6 +80,13 @@ convert lobo_b npy "$REAL/lobo_b/MP_Data" --vocab commands+idle
 # one signer, half the takes with each hand (126 values: both hands); the letters are held out
 # (a second real fingerspelling signer for the alphabet model), the words train
 convert detectron_letters npy "$REAL/detectron/data" --vocab alphabet
+# the same letters by hand (docs/training.md, "Left-handed signers"; evaluated with --split all):
+# takes 15-29 left-handed, 0-14 right-handed, each cut in three groups of the one signer's takes
+# (splits need three "signers")
+convert detectron_letters_left npy "$REAL/detectron/data" --vocab alphabet \
+  --signer-ranges l1:15-19,l2:20-24,l3:25-29
+convert detectron_letters_right npy "$REAL/detectron/data" --vocab alphabet \
+  --signer-ranges r1:0-4,r2:5-9,r3:10-14
 convert detectron_words npy "$REAL/detectron/data" --vocab commands
 # held-out evaluation signers of YES / NO / STOP (tutorial recordings, no licence)
 convert claira npy "$REAL/claira/data" --vocab commands

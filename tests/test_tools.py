@@ -191,6 +191,14 @@ def test_score_real_streams_commits_synthetic_isolated_clips(tmp_path):
     assert all(v["only"] <= v["committed"] <= v["clips"] for v in per.values())
     assert sum(v["committed"] for v in per.values()) >= 90, per
     assert f"signs on {data}: committed" in r.stdout
+    # the left-handed reading of these right-handed signers: the same clips, fewer committed
+    r = subprocess.run([sys.executable, str(REPO / "tools" / "score_real_streams.py"), "--data",
+                        str(data), "--checkpoint", "signs", "--left-handed", "--json", str(out)],
+                       capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    lefty = json.loads(out.read_text())[0]["sets"][str(data)]
+    assert sum(v["clips"] for v in lefty.values()) == 99
+    assert sum(v["committed"] for v in lefty.values()) < sum(v["committed"] for v in per.values())
     r = subprocess.run([sys.executable, str(REPO / "tools" / "score_real_streams.py"), "--data",
                         str(tmp_path / "none"), "--checkpoint", "signs"],
                        capture_output=True, text=True, timeout=120)

@@ -43,14 +43,14 @@ def padded(seq, pad: int):
                             image_size=seq.image_size, source=seq.source)
 
 
-def score(data: list[str], checkpoint: str, pad: int) -> dict:
+def score(data: list[str], checkpoint: str, pad: int, left_handed: bool = False) -> dict:
     from signvla.data.dataset import SignDataset
     from signvla.language.session import ControlSession
     from signvla.recognition.predict import load_recognizer
     from signvla.stream.live import SignPipeline
     from signvla.stream.stabilizer import get_preset
 
-    rec = load_recognizer(checkpoint, threads=1)
+    rec = load_recognizer(checkpoint, threads=1, left_handed=left_handed)
     sets = {}
     for d in data:
         ds = SignDataset.open(d)
@@ -78,6 +78,8 @@ def main() -> int:
     ap.add_argument("--checkpoint", action="append", required=True)
     ap.add_argument("--pad", type=int, default=30,
                     help="hand-less frames before and after each clip (default %(default)s)")
+    ap.add_argument("--left-handed", action="store_true",
+                    help="read the signers as left-handed (signvla.recognition.handedness)")
     ap.add_argument("--json", metavar="FILE", help="also write the scores here")
     args = ap.parse_args()
     if args.pad < 0:
@@ -90,7 +92,7 @@ def main() -> int:
                  f"or bring the real sets in with scripts/real_data.sh)")
     results = []
     for ck in args.checkpoint:
-        res = score(args.data, ck, args.pad)
+        res = score(args.data, ck, args.pad, args.left_handed)
         results.append(res)
         for d, per in res["sets"].items():
             cells = ", ".join(f"{g} {r['committed']}/{r['clips']}" for g, r in sorted(per.items()))
