@@ -535,3 +535,10 @@ def test_a_raw_corpus_given_as_a_data_set_names_the_convert_command(tmp_path, ki
     assert guess_kind(empty) is None and guess_kind(tmp_path / "absent") is None
     with pytest.raises(InputError, match=r"create one with 'signvla synth' or 'signvla dataset'"):
         SignDataset.open(empty)
+
+
+def test_every_adapter_has_a_layout_name():
+    from signvla.data.adapters import ADAPTERS
+    from signvla.data.layouts import LAYOUT_NAMES
+
+    assert set(LAYOUT_NAMES) == set(ADAPTERS)

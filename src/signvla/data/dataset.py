@@ -63,7 +63,7 @@ class SignDataset:
             raise InputError(f"no such folder: {root} (a SignVLA dataset folder with splits.csv; "
                              f"create one with 'signvla synth' or 'signvla dataset')")
         if not path.is_file():
-            from signvla.data.adapters import convert_hint
+            from signvla.data.layouts import convert_hint
 
             raise InputError(f"{root} is not a SignVLA dataset: {path} not found "
                              f"{convert_hint(root)}")

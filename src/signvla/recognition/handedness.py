@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from signvla.recognition.predict import WindowReader
+from signvla.recognition.reading import WindowReader
 
 #: glosses whose meaning is a side of the signing space: mirroring swaps each pair
 LATERAL_PAIRS: tuple[tuple[str, str], ...] = (("LEFT", "RIGHT"),)

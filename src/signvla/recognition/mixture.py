@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from signvla.errors import InputError
-from signvla.recognition.predict import WindowReader
+from signvla.recognition.reading import WindowReader
 
 #: how the gate's command mass is split (see :func:`combine`)
 RULES = ("poe", "mass", "mass_idle", "top", "rank")

@@ -18,7 +18,8 @@ from signvla._optional import require
 from signvla.errors import InputError
 from signvla.features import FEATURES_V1, FeatureSpec
 from signvla.landmarks.sequence import LandmarkSequence
-from signvla.recognition.sequence import check_mask, to_window
+from signvla.recognition.reading import WindowReader
+from signvla.recognition.sequence import check_mask
 from signvla.vocab import Vocabulary
 
 
@@ -37,37 +38,6 @@ class Recognizer(Protocol):
     def predict_proba_batch(self, windows: np.ndarray, masks: np.ndarray) -> np.ndarray:
         """(B, C) probabilities for windows (B, T, D) with masks (B, T)."""
         ...
-
-
-class WindowReader:
-    """What every recognizer derives from its ``predict_proba_batch``: one window, a whole
-    clip, a landmark clip, the top classes. Shared by the checkpointed model and the
-    recognizers that wrap others (a mixture, the left-handed reading), so each of them only
-    says how it turns a batch of windows into probabilities."""
-
-    vocab: Vocabulary
-    window: int
-    spec: FeatureSpec
-
-    def predict_proba_batch(self, windows: np.ndarray, masks: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
-
-    def predict_proba(self, window: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        return self.predict_proba_batch(np.asarray(window)[None], np.asarray(mask)[None])[0]
-
-    def predict_features(self, features: np.ndarray) -> np.ndarray:
-        """(C,) probabilities for a whole clip's features (n, D), windowed by to_window."""
-        w, m = to_window(features, self.window)
-        return self.predict_proba(w, m)
-
-    def predict_sequence(self, seq: LandmarkSequence) -> np.ndarray:
-        """(C,) probabilities for a landmark clip."""
-        return self.predict_features(self.spec.compute(seq))
-
-    def top_k(self, probs: np.ndarray, k: int = 5) -> list[tuple[str, float]]:
-        k = max(1, min(int(k), len(self.vocab)))
-        order = np.argsort(-np.asarray(probs), kind="stable")[:k]
-        return [(self.vocab.glosses[i], float(probs[i])) for i in order]
 
 
 class TorchRecognizer(WindowReader):
@@ -327,5 +297,5 @@ def _npy_clip(p: Path, mirrored: bool, hand: str) -> LandmarkSequence:
 
 
 __all__ = ["DEFAULT_CHECKPOINT", "EMBEDDED", "MIX_FORMAT", "checkpoint_help", "checkpoint_vocab",
-           "is_mixture", "LANDMARK_INPUTS", "read_mixture", "WindowReader", "Recognizer", "TorchRecognizer", "embedded_dir", "load_clip",
+           "is_mixture", "LANDMARK_INPUTS", "read_mixture", "Recognizer", "TorchRecognizer", "embedded_dir", "load_clip",
            "load_recognizer", "resolve_checkpoint"]
