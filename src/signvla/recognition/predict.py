@@ -280,8 +280,6 @@ def load_clip(path: str | os.PathLike, extractor: str = "hands",
 def _npy_clip(p: Path, mirrored: bool, hand: str) -> LandmarkSequence:
     """One ``.npy`` file: a take's (frames, values) array; a single frame's vector is refused
     with a pointer to its take folder (a sign is a movement, not one frame)."""
-    import numpy as np
-
     from signvla.data.adapters.npy import LAYOUTS, frames_to_sequence
 
     try:
