@@ -190,7 +190,7 @@ class OODMonitor:
 
     def __init__(self, recognizer: Any, every: int = 32, warn: Any = None) -> None:
         self.stats = training_statistics(getattr(recognizer, "model", None))
-        self._view = getattr(recognizer, "view_features", None)
+        self._recognizer = recognizer
         self.every = max(2, int(every))
         self._buf: list[np.ndarray] = []
         self.warned: set[str] = set()
@@ -211,8 +211,7 @@ class OODMonitor:
             self._buf.append(f)
         if len(self._buf) < self.every:
             return []
-        block = np.stack(self._buf)
-        rep = check_features(self.stats, self._view(block) if self._view is not None else block)
+        rep = check_features(self.stats, model_view(self._recognizer, np.stack(self._buf)))
         self._buf = []
         self.reports.append(rep)
         new = []
