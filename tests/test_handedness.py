@@ -66,6 +66,17 @@ def test_the_ood_guard_checks_what_the_model_sees(rec):
     f = rec.spec.compute(seq)
     lefty = LeftHandedRecognizer(rec)
     assert check_clip(lefty, f).to_dict() == check_clip(rec, rec.spec.mirror(f)).to_dict()
+    # the live monitor too: the left-handed reading of a far-off input is the plain reading
+    # of its mirror image (every feature shifted by 25 here)
+    from signvla.recognition.ood import OODMonitor
+
+    far = f.copy()
+    far[:, :] += 25.0
+    live = [OODMonitor(r, every=len(far), warn=lambda _m: None) for r in (lefty, rec)]
+    for row, mirrored in zip(far, rec.spec.mirror(far), strict=True):
+        live[0].observe(row)
+        live[1].observe(mirrored)
+    assert live[0].messages and live[0].messages == live[1].messages
 
 
 def test_streaming_a_left_hander_commits_what_the_right_hander_does():
