@@ -417,7 +417,15 @@ def test_tiny_model_overfits_a_tiny_data_set(toy_sets, tmp_path):
     # untrained, the same model is at chance: the test can fail
     untrained = _rec(build_model(cfg.model_config(len(vocab))).eval(), len(vocab))
     untrained.vocab = vocab
-    assert evaluate_clips(untrained, sets["train"])["top1"] < 75.0
+    ev = evaluate_clips(untrained, sets["train"])
+    assert ev["top1"] < 75.0
+    # per signer: every clip once, the counts add up to the whole and each top-1 is its own
+    rows = ev["per_signer"]
+    assert [r["signer"] for r in rows] == ev["signers"] == sorted(
+        {s.participant for s in sets["train"].samples})
+    assert sum(r["total"] for r in rows) == ev["samples"]
+    assert abs(100.0 * sum(r["correct"] for r in rows) / ev["samples"] - ev["top1"]) < 0.01
+    assert all(r["top1"] == round(100.0 * r["correct"] / r["total"], 2) for r in rows)
 
 
 def _state(path: Path) -> dict:

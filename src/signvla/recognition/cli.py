@@ -138,6 +138,9 @@ def _evaluate_and_report(ckpt: str, clips, report: str | None, title: str = "",
     info(f"{title or rec.kind}: top-1 {ev.top1:.2f} %  top-5 {ev.top5:.2f} %  "
          f"({ev.samples} test samples, signers {', '.join(ev.signers[:6])})")
     info(table2(ev.per_class))
+    if ev.per_signer and 1 < len(ev.per_signer) <= 12:
+        info("per signer: " + ", ".join(f"{r['signer']} {r['top1']:.1f} % ({r['correct']}/"
+                                        f"{r['total']})" for r in ev.per_signer))
     from signvla.recognition.ood import check_clip, summarize, summary_warnings
 
     res["ood"] = summarize([check_clip(rec, f) for f in clips.features])

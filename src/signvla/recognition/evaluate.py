@@ -75,6 +75,8 @@ class EvalResult:
     confusion: list[list[int]]  # [true][predicted] top-1 counts, vocabulary order
     top_confusions: list[dict[str, Any]]  # the 10 largest off-diagonal cells: true, pred, count
     signers: list[str] | None = None  # participants in the evaluated clips (evaluate_clips)
+    per_signer: list[dict[str, Any]] | None = None  # signer, correct, total, top1 (%) per
+    #   participant (evaluate_clips): on real data, whom the model fails, not only what
 
     def __post_init__(self) -> None:
         if self.samples < 1:
@@ -96,6 +98,8 @@ class EvalResult:
                    top_confusions=self.top_confusions)
         if self.signers is not None:
             out["signers"] = self.signers
+        if self.per_signer is not None:
+            out["per_signer"] = self.per_signer
         return out
 
     def __getitem__(self, key: str) -> Any:
@@ -141,7 +145,15 @@ def evaluate_clips(recognizer, clips: ClipSet, batch: int = 256) -> EvalResult:
     probs = np.concatenate([recognizer.predict_proba_batch(x[i:i + batch], m[i:i + batch])
                             for i in range(0, len(x), batch)])
     res = score_metrics(clips.labels, probs, recognizer.vocab.glosses)
-    return replace(res, signers=sorted({s.participant for s in clips.samples}))
+    who = np.asarray([s.participant for s in clips.samples], dtype=object)
+    right = probs.argmax(axis=1) == np.asarray(clips.labels)
+    per_signer = []
+    for name in sorted(set(who)):
+        sel = who == name
+        n, c = int(sel.sum()), int(right[sel].sum())
+        per_signer.append({"signer": str(name), "correct": c, "total": n,
+                           "top1": round(100.0 * c / n, 2)})
+    return replace(res, signers=sorted(set(who)), per_signer=per_signer)
 
 
 def table2(rows: list[dict[str, Any]], columns: int = 3, only_measured: bool = True) -> str:
