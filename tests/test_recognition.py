@@ -316,7 +316,7 @@ def test_evaluation_and_training_results_are_typed_and_dict_as_before(toy_sets, 
     with pytest.raises(dataclasses.FrozenInstanceError):
         res.skipped = True  # type: ignore[misc]
     ev = evaluate_clips(load_recognizer(tmp_path / "t.pt"), sets["train"])
-    assert list(ev.to_dict())[-1] == "signers" and ev.signers == ev["signers"]
+    assert list(ev.to_dict())[-2:] == ["signers", "per_signer"] and ev.signers == ev["signers"]
 
 
 def test_report_files(tmp_path):
