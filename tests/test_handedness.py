@@ -138,3 +138,4 @@ def test_a_pipeline_switched_to_the_left_handed_reading_reads_like_a_fresh_one()
     assert before and [c.gloss for c in pipe.commits][len(before):] == [c.gloss for c in fresh.commits]
     with pytest.raises(InputError, match="same vocabulary and window"):
         pipe.set_recognizer(load_recognizer("commands"))
+

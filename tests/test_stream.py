@@ -397,3 +397,40 @@ def test_backpressure_drops_the_oldest_frames_and_counts_them(signer_clip):
     assert idx == sorted(set(idx)) and idx[0] == 0 and idx[-1] == len(frames) - 1
     assert all(t == frames[i].t == o for i, t, o in got)
     assert pipe.summary()["pipeline"]["dropped_total"] == st["dropped_total"]
+
+
+def test_stream_cli_replays_a_landmark_recording_like_the_pipeline(tmp_path, capsys):
+    """`signvla stream --source FILE` for landmarks another tool wrote (.npz, .pose here): no
+    MediaPipe, the same commits and instruction as the live pipeline on the same landmarks;
+    with --left-handed on the mirror image, the same again; --out is refused (no frames)."""
+    import json
+
+    from signvla.app.pipeline import build_pipeline
+    from signvla.cli import main
+    from signvla.data.synth import generate_stream
+    from signvla.landmarks.pose_format import write_pose
+
+    seq = generate_stream("PICK BUTTER PUT IN BASKET YES", signer=106, seed=0,
+                          noise="mediapipe").truth
+    seq.save(tmp_path / "s.npz")
+    write_pose(seq, tmp_path / "s.pose")
+    seq.mirrored().save(tmp_path / "lefty.npz")
+    pipe = build_pipeline("signs", "object", "live", "yes", extractor=False)
+    assert pipe.extractor is None
+    pipe.process_sequence(seq)
+    want = [c.gloss for c in pipe.commits]
+    assert want[-1] == "YES"
+    got = {}
+    for name, extra in (("s.npz", []), ("s.pose", []), ("lefty.npz", ["--left-handed"])):
+        assert main(["stream", "--source", str(tmp_path / name), "--headless", "--json",
+                     *extra]) == 0
+        lines = capsys.readouterr().out.strip().splitlines()
+        got[name] = json.loads(lines[-1])
+        commits = [json.loads(x)["gloss"] for x in lines[:-1]]
+        assert commits == got[name]["glosses"], name
+    assert got["s.npz"]["glosses"] == want
+    assert {tuple(g["glosses"]) for g in got.values()} == {tuple(want)}
+    assert got["s.npz"]["instruction"] == "pick up the butter and place it in the basket"
+    assert main(["stream", "--source", str(tmp_path / "s.npz"), "--out", str(tmp_path / "a.mp4"),
+                 "--json"]) == 1
+    assert "holds landmarks, no frames to draw on" in json.loads(capsys.readouterr().out)["error"]

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 def build_pipeline(checkpoint: str, scene: str, preset: str, confirm: str, stride: int = 1,
                    threshold: float | None = None, mirrored: bool = False, aspect: float = 1.0,
-                   pipelined: bool = True, left_handed: bool = False):
+                   pipelined: bool = True, left_handed: bool = False, extractor: bool = True):
     """The standard sign side: MediaPipe Hands + recognizer + paper buffer + YES/NO/STOP.
 
     ``pipelined`` is what :meth:`~signvla.stream.live.SignPipeline.run` does by default: the
     landmarks of frame t+1 on their own thread while frame t goes through features / model /
     buffer (False: every stage on the caller's thread). ``left_handed``: the recognizer reads
-    a left-handed signer (:mod:`signvla.recognition.handedness`)."""
+    a left-handed signer (:mod:`signvla.recognition.handedness`). ``extractor=False``: no
+    MediaPipe (the input is landmarks already, :meth:`SignPipeline.process_landmarks`)."""
     from signvla.landmarks.extractors import ExtractorConfig, make_extractor
     from signvla.language.session import ControlSession, get_control_preset
     from signvla.recognition.predict import load_recognizer
@@ -29,8 +30,8 @@ def build_pipeline(checkpoint: str, scene: str, preset: str, confirm: str, strid
     stab = get_preset(preset, **overrides)
     session = ControlSession(scene, get_control_preset("confirm" if confirm == "yes"
                                                        else "no-confirm"))
-    extractor = make_extractor(ExtractorConfig(kind="hands", mirrored=mirrored))
-    return SignPipeline(extractor, rec, stab, session, StreamConfig(stride=stride), aspect,
+    ex = make_extractor(ExtractorConfig(kind="hands", mirrored=mirrored)) if extractor else None
+    return SignPipeline(ex, rec, stab, session, StreamConfig(stride=stride), aspect,
                         pipelined=pipelined)
 
 

@@ -10,14 +10,19 @@ import argparse
 import os
 import sys
 import time
+from pathlib import Path
 
 from signvla.console import info, to_json, warn
+from signvla.errors import InputError
+from signvla.landmarks.base import FrameLandmarks
 from signvla.recognition.predict import DEFAULT_CHECKPOINT, checkpoint_help
 
 
 def add_stream_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--source", default="webcam:0",
-                   help="webcam:N, a video file or an image folder (default webcam:0)")
+                   help="webcam:N, a video file, an image folder, or landmarks another tool "
+                        "wrote (.npz, .pose, .parquet, per-frame .npy: read as they are, no "
+                        "MediaPipe) (default webcam:0)")
     p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help=checkpoint_help())
     p.add_argument("--scene", default="object",
                    help="scene whose objects and tasks commands are validated against")
@@ -44,16 +49,45 @@ def add_stream_args(p: argparse.ArgumentParser) -> None:
                         "and MediaPipe on threads of their own, overlapping the rest)")
 
 
-def cmd_stream(args: argparse.Namespace) -> dict:
-    from signvla.app.checks import check_app_names, check_file_out, check_scene
-    from signvla.app.pipeline import build_pipeline
-    from signvla.sources import open_source
-    from signvla.stream.live import event_to_dict
+class _Reporter:
+    """What a stream tells the user as it goes (commits, confirmed instructions, STOP, pending
+    and rejected commands), and the status line the video overlay shows."""
+
+    def __init__(self, json_lines: bool) -> None:
+        self.json_lines = json_lines
+        self.instruction = ""
+        self.status = ""
+
+    def __call__(self, out) -> None:
+        from signvla.stream.live import event_to_dict
+
+        if out.commit is not None:
+            c = out.commit
+            info(f"commit {c.gloss} at frame {c.frame} (t={c.t:.2f}s, p={c.confidence:.2f})")
+            if self.json_lines:
+                sys.stdout.write(to_json({"event": "commit", **c.to_dict()}) + "\n")
+                sys.stdout.flush()
+        for ev in out.events:
+            d = event_to_dict(ev)
+            if d["event"] in ("InstructionConfirmed",):
+                self.instruction = d.get("instruction", "")
+                info(f"instruction confirmed: {self.instruction!r}")
+            elif d["event"] == "Stop":
+                self.instruction = ""
+                info("STOP")
+            elif d["event"] == "CommandPending":
+                self.status = f"pending: {d.get('instruction', '')} (YES / NO?)"
+                info(self.status)
+            elif d["event"] == "Rejected":
+                self.status = f"rejected: {d.get('reason', '')}"
+                info(self.status)
+
+
+def _stream_video(args: argparse.Namespace, open_source, build_pipeline):
+    """A webcam, video or image folder through MediaPipe and the sign side (optionally shown
+    and written as an annotated video); (source name, start time, pipeline)."""
     from signvla.stream.overlay import draw_hands, draw_panel
 
-    check_file_out("--out", args.out, (".mp4",))
-    check_scene(args.scene)
-    check_app_names(checkpoint=args.checkpoint, preset=args.preset, source=args.source)
     src = open_source(args.source)
     w, h = src.size
     pipe = build_pipeline(args.checkpoint, args.scene, args.preset, args.confirm, args.stride,
@@ -74,37 +108,18 @@ def cmd_stream(args: argparse.Namespace) -> dict:
         writer = cv2.VideoWriter(args.out, cv2.VideoWriter_fourcc(*"mp4v"), src.fps or 30.0, (w, h))
     info(f"streaming {src.name} ({w}x{h} @ {src.fps:g} fps) with {args.checkpoint}")
     t_start = time.perf_counter()
-    instruction = ""
-    status = ""
+    report = _Reporter(args.json)
     # Decoding and MediaPipe run ahead on their own threads (lossless for a file; a webcam drops
     # its oldest waiting frame when we fall behind); frames still arrive here in order.
     try:
         with pipe.run(src) as run:
             for frame, out in run:
-                if out.commit is not None:
-                    c = out.commit
-                    info(f"commit {c.gloss} at frame {c.frame} (t={c.t:.2f}s, p={c.confidence:.2f})")
-                    if args.json:
-                        sys.stdout.write(to_json({"event": "commit", **c.to_dict()}) + "\n")
-                        sys.stdout.flush()
-                for ev in out.events:
-                    d = event_to_dict(ev)
-                    if d["event"] in ("InstructionConfirmed",):
-                        instruction = d.get("instruction", "")
-                        info(f"instruction confirmed: {instruction!r}")
-                    elif d["event"] == "Stop":
-                        instruction = ""
-                        info("STOP")
-                    elif d["event"] == "CommandPending":
-                        status = f"pending: {d.get('instruction', '')} (YES / NO?)"
-                        info(status)
-                    elif d["event"] == "Rejected":
-                        status = f"rejected: {d.get('reason', '')}"
-                        info(status)
+                report(out)
                 if cv2 is not None:
                     img = frame.image.copy()
                     draw_hands(img, out.hands.landmarks, out.hands.present)
-                    draw_panel(img, pipe.top(args.top), [c.gloss for c in pipe.commits], status, instruction)
+                    draw_panel(img, pipe.top(args.top), [c.gloss for c in pipe.commits],
+                               report.status, report.instruction)
                     bgr = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
                     if writer is not None:
                         writer.write(bgr)
@@ -121,12 +136,57 @@ def cmd_stream(args: argparse.Namespace) -> dict:
         if show and cv2 is not None:
             cv2.destroyAllWindows()
         pipe.extractor.close()
+    return src.name, t_start, pipe
+
+
+def is_landmark_source(source: str) -> bool:
+    """Whether ``--source`` names landmarks another tool wrote (read as they are, no MediaPipe):
+    the files ``signvla recognize`` reads (recognition.predict.LANDMARK_INPUTS)."""
+    p = Path(source)
+    if p.suffix.lower() in (".npz", ".pose", ".parquet", ".npy"):
+        return True
+    return p.is_dir() and next(p.glob("*.npy"), None) is not None
+
+
+def cmd_stream(args: argparse.Namespace) -> dict:
+    from signvla.app.checks import check_app_names, check_file_out, check_scene
+    from signvla.app.pipeline import build_pipeline
+    from signvla.sources import open_source
+
+    check_file_out("--out", args.out, (".mp4",))
+    check_scene(args.scene)
+    landmarks = is_landmark_source(args.source)
+    if landmarks and args.out:
+        raise InputError(f"--out writes the annotated video; {args.source} holds landmarks, no "
+                         f"frames to draw on (leave --out off)")
+    check_app_names(checkpoint=args.checkpoint, preset=args.preset,
+                    **({} if landmarks else {"source": args.source}))
+    if landmarks:
+        from signvla.recognition.predict import load_clip
+
+        seq = load_clip(args.source, mirrored=args.mirrored)
+        pipe = build_pipeline(args.checkpoint, args.scene, args.preset, args.confirm,
+                              args.stride, args.threshold, aspect=seq.aspect,
+                              left_handed=args.left_handed, extractor=False)
+        info(f"streaming the landmarks of {args.source} ({len(seq)} frames @ {seq.fps:g} fps) "
+             f"with {args.checkpoint}")
+        t_start = time.perf_counter()
+        report = _Reporter(args.json)
+        for i in range(len(seq)):
+            out = pipe.process_landmarks(FrameLandmarks(seq.landmarks[i], seq.present[i],
+                                                        seq.score[i]), i / seq.fps)
+            report(out)
+            if args.max_frames and pipe.frames >= args.max_frames:
+                break
+        name = str(args.source)
+    else:
+        name, t_start, pipe = _stream_video(args, open_source, build_pipeline)
     wall = time.perf_counter() - t_start
     if args.record_probs:
         pipe.probability_stream().save(args.record_probs)
     s = pipe.summary()
     cur = pipe.session.current if pipe.session is not None else None
-    result = {"ok": True, "source": src.name, "checkpoint": args.checkpoint, **s,
+    result = {"ok": True, "source": name, "checkpoint": args.checkpoint, **s,
               "instruction": cur.instruction if cur else None,
               "wall_s": wall, "fps": pipe.frames / wall if wall > 0 else 0.0,
               "annotated_video": args.out}
