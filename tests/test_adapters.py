@@ -535,6 +535,11 @@ def test_a_raw_corpus_given_as_a_data_set_names_the_convert_command(tmp_path, ki
     assert guess_kind(empty) is None and guess_kind(tmp_path / "absent") is None
     with pytest.raises(InputError, match=r"create one with 'signvla synth' or 'signvla dataset'"):
         SignDataset.open(empty)
+    take = tmp_path / "take"  # one take's frames: recognize it
+    take.mkdir()
+    (take / "0.npy").write_text("x")
+    with pytest.raises(InputError, match=rf"read it with 'signvla recognize {take}'"):
+        SignDataset.open(take)
 
 
 def test_every_adapter_has_a_layout_name():

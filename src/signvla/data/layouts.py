@@ -47,6 +47,10 @@ def convert_hint(root: str | Path) -> str:
     """``" (it looks like ...: convert it with 'signvla dataset KIND ROOT --out DIR')"`` where
     :func:`guess_kind` recognises the layout, else the generic advice."""
     kind = guess_kind(root)
+    if kind is None and Path(root).is_dir() and next(Path(root).glob("*.npy"), None):
+        return (f"(it holds one take's per-frame .npy vectors: read it with 'signvla recognize "
+                f"{root}', or convert the folder above its gloss folders with 'signvla dataset "
+                f"npy')")
     if kind is None:
         return "(create one with 'signvla synth' or 'signvla dataset')"
     what = LAYOUT_NAMES[kind]
