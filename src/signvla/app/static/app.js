@@ -23,7 +23,7 @@
     maxInFlight: parseInt(params.get("inflight") || "0", 10) || 0,
     sent: 0, acked: 0, dropped: 0, serverMs: 0, lastHands: null, lastHandsAt: 0,
     state: null, robot: null, welcome: null, glossCount: 0, robotUrl: null, frameTimes: [],
-    events: [],
+    events: [], leftHanded: false, // the server's reading: a left-handed signer (the switch)
     // The robot's instruction slot as last heard (state and robot messages both carry it; the
     // higher version wins, so a late message never undoes a newer STOP, reset or command).
     slot: { instruction: null, stopped: false, version: -1 },
@@ -127,13 +127,15 @@
         return;
       case "robot": return renderRobot(m);
       case "hand":
-        $("lefty").checked = !!m.left_handed;
+        S.leftHanded = !!m.left_handed;
+        $("lefty").checked = S.leftHanded;
         announce(m.left_handed ? "Reading a left-handed signer." : "Reading a right-handed signer.", false);
         return;
       case "error":
         if (m.seq !== undefined) ack(m.seq);
         if (m.dropped) { S.dropped++; return; }
         if (m.fatal) S.fatal = true;
+        if (m.about === "hand") $("lefty").checked = !!S.leftHanded; // the server's reading stays
         if (m.about === "gloss" || m.about === "yes" || m.about === "no") {
           showTypedError(m.error);
           const d = $("typed-details");
@@ -158,7 +160,8 @@
     $("task").textContent = "On the table: " + (t.objects ? t.objects.join(", ") : "?") +
       ". This scene's task: \u201c" + (t.instruction || "?") + "\u201d (suite " + t.suite +
       ", task " + t.task + "; policy " + m.policy + ").";
-    $("lefty").checked = !!m.left_handed;
+    S.leftHanded = !!m.left_handed;
+    $("lefty").checked = S.leftHanded;
     const dl = $("gloss-list");
     dl.textContent = "";
     (m.glosses || []).filter((g) => g !== "IDLE").forEach((g) => {
