@@ -10,12 +10,11 @@ import argparse
 import os
 import sys
 import time
-from pathlib import Path
 
 from signvla.console import info, to_json, warn
 from signvla.errors import InputError
 from signvla.landmarks.base import FrameLandmarks
-from signvla.recognition.predict import DEFAULT_CHECKPOINT, checkpoint_help
+from signvla.recognition.predict import DEFAULT_CHECKPOINT, checkpoint_help, is_landmark_input
 
 
 def add_stream_args(p: argparse.ArgumentParser) -> None:
@@ -139,15 +138,6 @@ def _stream_video(args: argparse.Namespace, open_source, build_pipeline):
     return src.name, t_start, pipe
 
 
-def is_landmark_source(source: str) -> bool:
-    """Whether ``--source`` names landmarks another tool wrote (read as they are, no MediaPipe):
-    the files ``signvla recognize`` reads (recognition.predict.LANDMARK_INPUTS)."""
-    p = Path(source)
-    if p.suffix.lower() in (".npz", ".pose", ".parquet", ".npy"):
-        return True
-    return p.is_dir() and next(p.glob("*.npy"), None) is not None
-
-
 def cmd_stream(args: argparse.Namespace) -> dict:
     from signvla.app.checks import check_app_names, check_file_out, check_scene
     from signvla.app.pipeline import build_pipeline
@@ -155,7 +145,7 @@ def cmd_stream(args: argparse.Namespace) -> dict:
 
     check_file_out("--out", args.out, (".mp4",))
     check_scene(args.scene)
-    landmarks = is_landmark_source(args.source)
+    landmarks = is_landmark_input(args.source)
     if landmarks and args.out:
         raise InputError(f"--out writes the annotated video; {args.source} holds landmarks, no "
                          f"frames to draw on (leave --out off)")

@@ -226,10 +226,20 @@ def load_recognizer(name_or_path: str | os.PathLike = "commands", spec: FeatureS
     return TorchRecognizer(ck.model, ck.vocab, ck.window, spec, ck.meta, path)
 
 
+#: file types ``load_clip`` reads as landmarks (anything else is a video or image folder)
+LANDMARK_SUFFIXES = (".npz", ".pose", ".parquet", ".npy")
 #: what ``load_clip`` reads besides videos and image folders (the ``recognize`` help)
 LANDMARK_INPUTS = ("a SignVLA .npz landmark file, a pose-format .pose file, a GISLR .parquet "
                    "file, a take folder of per-frame MediaPipe .npy vectors (DATA/GLOSS/SEQ/) "
                    "or one .npy array of a take's vectors (frames x 1662, 258, 170, 126 or 63)")
+
+
+def is_landmark_input(path: str | os.PathLike) -> bool:
+    """Whether ``load_clip`` reads ``path`` as landmarks (no MediaPipe): a landmark file, or a
+    take folder of per-frame ``.npy`` vectors."""
+    p = Path(path)
+    return p.suffix.lower() in LANDMARK_SUFFIXES or (
+        p.is_dir() and next(p.glob("*.npy"), None) is not None)
 
 
 def load_clip(path: str | os.PathLike, extractor: str = "hands",
@@ -243,7 +253,7 @@ def load_clip(path: str | os.PathLike, extractor: str = "hands",
 
     p = Path(path)
     suffix = p.suffix.lower()
-    if suffix in (".npz", ".pose", ".parquet", ".npy") and not p.is_file():
+    if suffix in LANDMARK_SUFFIXES and not p.is_file():
         raise InputError(f"clip not found: {p}")
     if suffix == ".pose":
         from signvla.landmarks.pose_format import read_pose
@@ -259,7 +269,7 @@ def load_clip(path: str | os.PathLike, extractor: str = "hands",
         return read_parquet_clip(p, mirrored=mirrored)
     if suffix == ".npy":
         return _npy_clip(p, mirrored, hand)
-    if p.is_dir() and any(p.glob("*.npy")):
+    if is_landmark_input(p):  # a take folder (the files are handled above)
         from signvla.data.adapters.npy import read_npy_clip, take_files
 
         return read_npy_clip(take_files(p), hand=hand, mirrored=mirrored)[0]
@@ -295,5 +305,5 @@ def _npy_clip(p: Path, mirrored: bool, hand: str) -> LandmarkSequence:
 
 
 __all__ = ["DEFAULT_CHECKPOINT", "EMBEDDED", "MIX_FORMAT", "checkpoint_help", "checkpoint_vocab",
-           "is_mixture", "LANDMARK_INPUTS", "read_mixture", "Recognizer", "TorchRecognizer", "embedded_dir", "load_clip",
+           "is_landmark_input", "is_mixture", "LANDMARK_INPUTS", "LANDMARK_SUFFIXES", "read_mixture", "Recognizer", "TorchRecognizer", "embedded_dir", "load_clip",
            "load_recognizer", "resolve_checkpoint"]
