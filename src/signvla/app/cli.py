@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 
+from signvla.recognition.handedness import LEFT_HANDED_HELP
 from signvla.recognition.predict import DEFAULT_CHECKPOINT, checkpoint_help
 
 #: the scene every command puts on the table by default: object task 6, the butter, which the
@@ -124,7 +125,7 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
                    help="'yes': commands wait for the YES sign")
     p.add_argument("--mirrored", action="store_true", help="frames are selfie-mirrored")
     p.add_argument("--left-handed", action="store_true",
-                   help="the signer's dominant hand is the left: the model reads mirrored windows, LEFT and RIGHT swapped back")
+                   help=LEFT_HANDED_HELP)
     p.add_argument("--headless", action="store_true", help="no window; write --out instead")
     p.add_argument("--out", default=None, metavar="FILE",
                    help="write the side-by-side MP4 to this file (.mp4)")

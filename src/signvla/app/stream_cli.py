@@ -14,6 +14,7 @@ import time
 from signvla.console import info, to_json, warn
 from signvla.errors import InputError
 from signvla.landmarks.base import FrameLandmarks
+from signvla.recognition.handedness import LEFT_HANDED_HELP
 from signvla.recognition.predict import DEFAULT_CHECKPOINT, checkpoint_help, is_landmark_input
 
 
@@ -35,7 +36,7 @@ def add_stream_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mirrored", action="store_true",
                    help="the frames are selfie-mirrored (most webcam previews are not)")
     p.add_argument("--left-handed", action="store_true",
-                   help="the signer's dominant hand is the left: the model reads mirrored windows, LEFT and RIGHT swapped back")
+                   help=LEFT_HANDED_HELP)
     p.add_argument("--top", type=int, default=3, help="probabilities shown per frame")
     p.add_argument("--headless", action="store_true", help="no window (for servers)")
     p.add_argument("--out", default=None, metavar="FILE",
@@ -82,9 +83,11 @@ class _Reporter:
                 info(self.status)
 
 
-def _stream_video(args: argparse.Namespace, open_source, build_pipeline):
+def _stream_video(args: argparse.Namespace):
     """A webcam, video or image folder through MediaPipe and the sign side (optionally shown
     and written as an annotated video); (source name, start time, pipeline)."""
+    from signvla.app.pipeline import build_pipeline
+    from signvla.sources import open_source
     from signvla.stream.overlay import draw_hands, draw_panel
 
     src = open_source(args.source)
@@ -141,7 +144,6 @@ def _stream_video(args: argparse.Namespace, open_source, build_pipeline):
 def cmd_stream(args: argparse.Namespace) -> dict:
     from signvla.app.checks import check_app_names, check_file_out, check_scene
     from signvla.app.pipeline import build_pipeline
-    from signvla.sources import open_source
 
     check_file_out("--out", args.out, (".mp4",))
     check_scene(args.scene)
@@ -170,7 +172,7 @@ def cmd_stream(args: argparse.Namespace) -> dict:
                 break
         name = str(args.source)
     else:
-        name, t_start, pipe = _stream_video(args, open_source, build_pipeline)
+        name, t_start, pipe = _stream_video(args)
     wall = time.perf_counter() - t_start
     if args.record_probs:
         pipe.probability_stream().save(args.record_probs)

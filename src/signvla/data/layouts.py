@@ -6,11 +6,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from signvla.sources import VIDEO_EXTENSIONS
+
 #: adapter kind -> what its layout is called in messages
 LAYOUT_NAMES = {"asl-citizen": "ASL Citizen", "wlasl": "WLASL", "gislr": "Kaggle GISLR",
                 "npy": "the per-frame .npy layout", "folder": "a folder of sign videos"}
 
-_VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v")
+#: the columns of a Kaggle GISLR ``train.csv`` (signvla.data.adapters.gislr reads them)
+GISLR_CSV_COLUMNS = ("path", "participant_id", "sequence_id", "sign")
 
 
 def guess_kind(root: str | Path) -> str | None:
@@ -29,7 +32,7 @@ def guess_kind(root: str | Path) -> str | None:
                 head = f.readline()
         except OSError:
             continue
-        if {"path", "participant_id", "sequence_id", "sign"} <= {h.strip() for h in head.split(",")}:
+        if set(GISLR_CSV_COLUMNS) <= {h.strip() for h in head.split(",")}:
             return "gislr"
     if (root / "train_landmark_files").is_dir():
         return "gislr"
@@ -37,8 +40,8 @@ def guess_kind(root: str | Path) -> str | None:
     for d in children:
         if next(d.glob("*.npy"), None) or next(d.glob("*/*.npy"), None):
             return "npy"
-    if any(f.suffix.lower() in _VIDEO_SUFFIXES for f in root.iterdir() if f.is_file()) or any(
-            f.suffix.lower() in _VIDEO_SUFFIXES for d in children for f in d.iterdir()):
+    if any(f.suffix.lower() in VIDEO_EXTENSIONS for f in root.iterdir() if f.is_file()) or any(
+            f.suffix.lower() in VIDEO_EXTENSIONS for d in children for f in d.iterdir()):
         return "folder"
     return None
 
@@ -57,4 +60,4 @@ def convert_hint(root: str | Path) -> str:
     return f"(it looks like {what}: convert it with 'signvla dataset {kind} {root} --out DIR')"
 
 
-__all__ = ["LAYOUT_NAMES", "convert_hint", "guess_kind"]
+__all__ = ["GISLR_CSV_COLUMNS", "LAYOUT_NAMES", "convert_hint", "guess_kind"]

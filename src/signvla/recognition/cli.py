@@ -12,6 +12,7 @@ from typing import Any
 
 from signvla.console import info, warn
 from signvla.errors import InputError
+from signvla.recognition.handedness import LEFT_HANDED_HELP
 from signvla.recognition.predict import DEFAULT_CHECKPOINT, checkpoint_help
 
 # The paper's Table I (top-1 / top-5 %), keyed by vocabulary size.
@@ -165,7 +166,7 @@ def add_evaluate_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--report", metavar="DIR",
                    help="write report.json, table2.md, per_class.csv, confusion.png here")
     p.add_argument("--left-handed", action="store_true",
-                   help="the signer's dominant hand is the left: the model reads mirrored windows, LEFT and RIGHT swapped back")
+                   help=LEFT_HANDED_HELP)
 
 
 def cmd_evaluate(args: argparse.Namespace) -> dict[str, Any]:
@@ -265,7 +266,7 @@ def add_recognize_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mirrored", action="store_true",
                    help="the video or landmark file is selfie-mirrored (flipped left-right)")
     p.add_argument("--left-handed", action="store_true",
-                   help="the signer's dominant hand is the left: the model reads mirrored windows, LEFT and RIGHT swapped back")
+                   help=LEFT_HANDED_HELP)
     p.add_argument("--hand", choices=("left", "right"), default="right",
                    help="whose hand one-hand (63-value) .npy vectors hold (default: %(default)s)")
 

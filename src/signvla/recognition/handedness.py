@@ -20,6 +20,9 @@ import numpy as np
 
 from signvla.recognition.reading import WindowReader
 
+#: the ``--left-handed`` flag's help, one text for every command that takes it
+LEFT_HANDED_HELP = ("the signer's dominant hand is the left: the model reads mirrored windows, "
+                    "LEFT and RIGHT swapped back")
 #: glosses whose meaning is a side of the signing space: mirroring swaps each pair
 LATERAL_PAIRS: tuple[tuple[str, str], ...] = (("LEFT", "RIGHT"),)
 
@@ -69,4 +72,4 @@ class LeftHandedRecognizer(WindowReader):
         return self.inner.attention(self.spec.mirror(window), mask)
 
 
-__all__ = ["LATERAL_PAIRS", "LeftHandedRecognizer", "lateral_permutation"]
+__all__ = ["LATERAL_PAIRS", "LEFT_HANDED_HELP", "LeftHandedRecognizer", "lateral_permutation"]

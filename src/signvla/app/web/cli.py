@@ -16,6 +16,7 @@ from signvla.app.web.server import WebServer
 from signvla.app.web.state import WebApp
 from signvla.console import info, warn
 from signvla.errors import InputError, SignVLAError
+from signvla.recognition.handedness import LEFT_HANDED_HELP
 
 
 def add_serve_args(p: argparse.ArgumentParser) -> None:
@@ -36,7 +37,7 @@ def add_serve_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", default="scripted", help=policy_help() + " (default scripted)")
     p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help=checkpoint_help())
     p.add_argument("--left-handed", action="store_true",
-                   help="the signer's dominant hand is the left: the model reads mirrored windows, LEFT and RIGHT swapped back")
+                   help=LEFT_HANDED_HELP)
     p.add_argument("--preset", default="live",
                    help="stability buffer preset (default live: the paper's + no double commits)")
     p.add_argument("--confirm", choices=("yes", "none"), default="yes",

@@ -21,10 +21,11 @@ import numpy as np
 from signvla._optional import require
 from signvla.data.adapters.common import AdapterConfig, GlossMapper, finish
 from signvla.data.dataset import Sample
+from signvla.data.layouts import GISLR_CSV_COLUMNS
 from signvla.errors import InputError
 from signvla.landmarks.sequence import NUM_HAND_LANDMARKS, NUM_POSE_LANDMARKS, LandmarkSequence
 
-CSV_COLUMNS = ("path", "participant_id", "sequence_id", "sign")
+CSV_COLUMNS = GISLR_CSV_COLUMNS
 PARQUET_COLUMNS = ("frame", "type", "landmark_index", "x", "y", "z")
 EXTRACTOR = "kaggle-gislr-mediapipe-holistic"
 
