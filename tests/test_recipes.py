@@ -63,6 +63,9 @@ def test_recipe_help_lists_the_recipes_without_heavy_imports():
     (["signs", "--domain-prior", "nan"], "LiveRecipe.domain_prior must be a number >= 0, got nan"),
     (["commands", "--domain-prior", "1"], "--domain-prior applies to the signs recipe"),
     (["alphabet", "--domain-mask"], "--domain-mask applies to the signs recipe"),
+    (["commands", "--real-hands-p", "0.5"], "--real-hands-p applies to the signs recipe"),
+    (["signs", "--real-hands", "x", "--real-hands-p", "0"],
+     "LiveRecipe.real_hands_p must be in (0, 1], got 0.0"),
 ])
 def test_bad_recipe_options_are_one_line_errors(argv, needle):
     r = _signvla("recipe", *argv, "--json", "--smoke", "--work", "unused")
@@ -89,6 +92,24 @@ def test_recipe_configs_name_bad_values():
         EmbeddedRecipe("commands", seeds=())
     assert EmbeddedRecipe("commands").seeds == (0, 1, 2)
     assert EmbeddedRecipe("commands").smoke().seeds == (0,)
+    # real hands are part of the training data's identity (a resume must match them)
+    assert LiveRecipe(real_hands=("a", "b"), real_hands_p=0.25).data_id(6).endswith("-hands2x0.25")
+    assert "hands" not in LiveRecipe().data_id(6)
+
+
+def test_real_hands_flags_reach_the_recipes():
+    import argparse
+
+    from signvla.recognition.recipes import add_recipe_args, recipe_from_args
+
+    p = argparse.ArgumentParser()
+    add_recipe_args(p)
+    live = recipe_from_args(p.parse_args(["signs", "--real-hands", "A", "--real-hands", "B",
+                                          "--real-hands-p", "0.3"]))
+    assert live.real_hands == ("A", "B") and live.real_hands_p == 0.3
+    iso = recipe_from_args(p.parse_args(["commands", "--real-hands", "A"]))
+    assert iso.real_hands == ("A",)
+    assert recipe_from_args(p.parse_args(["signs"])).real_hands == ()
 
 
 def test_a_recipe_whose_real_data_is_absent_says_how_to_bring_it_in(tmp_path):
@@ -106,6 +127,11 @@ def test_a_recipe_whose_real_data_is_absent_says_how_to_bring_it_in(tmp_path):
                  "--json")
     assert r.returncode == 1 and f"real data set {tmp_path / 'nope'} not found" in r.stderr
     assert "Traceback" not in r.stderr and not work.exists()
+    for name in ("signs", "commands"):  # and the real hands' data sets
+        r = _signvla("recipe", name, "--no-real", "--real-hands", str(tmp_path / "gone"),
+                     "--work", str(work), "--json")
+        assert r.returncode == 1 and f"real data set {tmp_path / 'gone'} not found" in r.stderr
+        assert "Traceback" not in r.stderr and not work.exists()
     assert LiveRecipe().real == REAL_DATA["signs"] and LiveRecipe().smoke().real == ()
     # the live model reads the other recipes' real sets; Detectron's words are not (yet) among
     # them: the live models trained on them read fewer synthetic test streams (docs/training.md)

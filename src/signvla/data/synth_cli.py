@@ -44,6 +44,12 @@ def add_synth_args(p: argparse.ArgumentParser) -> None:
                    help=f"tracking-noise preset of landmark files: {', '.join(NOISE_PRESETS)} "
                         f"(mediapipe-flatz: also MediaPipe's flat z of camera video; "
                         f"docs/synthetic.md)")
+    p.add_argument("--real-hands", nargs="+", metavar="DATASET", default=(),
+                   help="converted real data sets whose hands (train split) replace the synthetic "
+                        "fingers: each frame gets the nearest real articulation in the synthetic "
+                        "palm's place (docs/synthetic.md)")
+    p.add_argument("--real-hands-p", type=float, default=1.0, metavar="P",
+                   help="with --real-hands: the fraction of clips that get real hands (default 1)")
     p.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (default 640x480)")
     p.add_argument("--stream", metavar="GLOSSES", default=None,
                    help="write one continuous stream of these signs (with idle gaps) instead of a data set")
@@ -134,7 +140,8 @@ def cmd_synth(args) -> dict:
         return _check(args, root)
     w, h = args.size
     cfg = SynthConfig(vocab=args.vocab, signers=args.signers or DEFAULT_SIGNERS, reps=args.reps,
-                      seed=args.seed, video=args.video, noise=args.noise, width=w, height=h)
+                      seed=args.seed, video=args.video, noise=args.noise, width=w, height=h,
+                      real_hands=tuple(args.real_hands), real_hands_p=args.real_hands_p)
     res = generate_dataset(root, cfg, progress=lambda it: progress(it, desc="synth"))
     c = res["counts"]
     info(f"synthetic data set: {res['samples']} samples ({res['generated']} new, {res['kept']} kept) "

@@ -100,6 +100,8 @@ class EmbeddedRecipe:
     #   shipped checkpoint's, SYNTH_NOISE[name])
     seeds: tuple[int, ...] | None = None  # training seeds; the best validation top-1 is kept
     #   (None: the shipped checkpoint's, TRAIN_SEEDS[name])
+    real_hands: tuple[str, ...] = ()  # converted real data sets (train splits) whose hands
+    #   sign a second copy of the synthetic data set (signvla synth --real-hands); (): none
 
     def __post_init__(self) -> None:
         if self.name not in ("commands", "alphabet"):
@@ -112,6 +114,7 @@ class EmbeddedRecipe:
         if self.seeds is None:
             object.__setattr__(self, "seeds", TRAIN_SEEDS[self.name])
         object.__setattr__(self, "seeds", tuple(self.seeds))
+        object.__setattr__(self, "real_hands", tuple(str(d) for d in self.real_hands))
         if not self.seeds or any(not isinstance(x, int) or isinstance(x, bool) or x < 0
                                  for x in self.seeds) or len(set(self.seeds)) != len(self.seeds):
             raise InputError(f"EmbeddedRecipe.seeds must be distinct integers >= 0, got "
@@ -148,7 +151,7 @@ class EmbeddedRecipe:
         return replace(self, signers=3, epochs=1, real=(), seeds=self.seeds[:1])
 
     def check_real(self) -> None:
-        check_real_sets(self.real or ())
+        check_real_sets(tuple(self.real or ()) + self.real_hands)
 
 
 def check_real_sets(dirs: tuple[str, ...]) -> None:
@@ -217,6 +220,12 @@ def run_embedded(recipe: EmbeddedRecipe, work: str | Path, out: str | Path | Non
     steps.append(_run_command(["synth", "--out", str(data), "--vocab", vocab, "--signers",
                                str(recipe.signers), "--seed", "0", "--noise", recipe.noise]))
     extra: list[str] = []
+    if recipe.real_hands:  # the same signing with real people's fingers (realhands)
+        hands = work / f"{recipe.synth_dir}-realhands"
+        steps.append(_run_command(["synth", "--out", str(hands), "--vocab", vocab, "--signers",
+                                   str(recipe.signers), "--seed", "0", "--noise", recipe.noise,
+                                   "--real-hands", *recipe.real_hands]))
+        extra.append(str(hands))
     if recipe.mix_signers:
         # rendered clips of another population, run through the real MediaPipe Hands
         mix = work / f"render-train-{vocab}"
@@ -331,6 +340,10 @@ class LiveRecipe:
     #   "looks like a camera" is not learnt as evidence for those classes; 0 = off
     domain_mask: bool = False  # TrainConfig.domain_mask: a real window's softmax runs over only
     #   the classes real clips hold, so real hands are never taught "not BOOK"
+    real_hands: tuple[str, ...] = ()  # converted real data sets (train splits) whose hands
+    #   replace the fingers of a real_hands_p share of the landmark-only training streams
+    #   (signvla.data.synth.realhands), so real-looking hands sign every class; (): none
+    real_hands_p: float = 0.5  # share of the landmark-only training streams with real hands
 
     def __post_init__(self) -> None:
         if self.real is None:
@@ -353,6 +366,9 @@ class LiveRecipe:
             raise InputError(f"LiveRecipe.scale_max must be in [0, 1), got {self.scale_max}")
         if self.shift_max < 0:
             raise InputError(f"LiveRecipe.shift_max must be >= 0, got {self.shift_max}")
+        object.__setattr__(self, "real_hands", tuple(str(d) for d in self.real_hands))
+        if not 0.0 < self.real_hands_p <= 1.0:
+            raise InputError(f"LiveRecipe.real_hands_p must be in (0, 1], got {self.real_hands_p}")
         from signvla.recognition.streamdata import DURING
 
         if self.during not in DURING:
@@ -383,8 +399,10 @@ class LiveRecipe:
         real = (f"-real{len(self.real)}x{self.real_repeat}{'f' if self.real_full_window else ''}"
                 if self.real else "")
         during = "" if self.during == "skip" else f"-during-{self.during}"
+        hands = (f"-hands{len(self.real_hands)}x{self.real_hands_p:g}" if self.real_hands
+                 else "")
         return (f"live-{self.vocab}-{self.streams}-{self.val_streams}-{self.seed}-{self.noise}"
-                f"-mp{n_mp_dirs}x{self.mp_repeat}-mpval0{real}{during}")
+                f"-mp{n_mp_dirs}x{self.mp_repeat}-mpval0{real}{during}{hands}")
 
     def mp_dirs(self, work: str | Path) -> list[Path]:
         """The rendered-stream folders, look by look (lensA lensB lensL sharpA ...)."""
@@ -397,7 +415,7 @@ class LiveRecipe:
                        streams=4, val_streams=2, epochs=1, workers=1, real=())
 
     def check_real(self) -> None:
-        check_real_sets(self.real or ())
+        check_real_sets(tuple(self.real or ()) + self.real_hands)
 
 
 def _render_job(folder: str, job: RenderJob, optics: bool) -> int:
@@ -449,8 +467,17 @@ def train_live(recipe: LiveRecipe, out: str | Path, mp_dirs: list[Path] | None =
     mp_dirs = list(mp_dirs or [])
     vocab = get_vocabulary(r.vocab)
     wcfg = r.window_config()
+    r.check_real()
+    bank = None
+    if r.real_hands:
+        from signvla.data.synth.realhands import HandBank
+
+        bank = HandBank.from_datasets(r.real_hands)
+        info(f"real hands: {len(bank)} hands of {', '.join(bank.owners)} for "
+             f"{r.real_hands_p:.0%} of the training streams")
     train = build_stream_clipset(vocab, r.streams, list(LIVE_TRAIN_SIGNERS), seed=r.seed,
-                                 noise=r.noise, config=wcfg, desc="train streams")
+                                 noise=r.noise, config=wcfg, desc="train streams",
+                                 real_hands=bank, real_hands_p=r.real_hands_p)
     train = with_domain(train, "synthetic")
     val = build_stream_clipset(vocab, r.val_streams, list(LIVE_VAL_SIGNERS), seed=r.seed + 1,
                                noise=r.noise, config=wcfg, split="val", desc="val streams")
@@ -458,7 +485,6 @@ def train_live(recipe: LiveRecipe, out: str | Path, mp_dirs: list[Path] | None =
         mp = with_domain(mediapipe_stream_clipset(vocab, mp_dirs, config=wcfg), "rendered")
         info(f"{len(mp)} windows from {len(mp_dirs)} MediaPipe stream folder(s), x{r.mp_repeat}")
         train = merge_clips([train] + [mp] * r.mp_repeat)
-    r.check_real()
     for d in r.real or ():  # real signers' isolated clips (MIT; docs/datasets.md)
         ds = open_dataset(d)
         real = with_domain(isolated_clip_windows(load_clips(ds, "train", vocab,
@@ -474,6 +500,8 @@ def train_live(recipe: LiveRecipe, out: str | Path, mp_dirs: list[Path] | None =
                             "recipe": "signvla recipe signs",
                             "mediapipe_streams": [str(d) for d in mp_dirs],
                             "real_data": list(r.real or ())}
+    if r.real_hands:
+        meta["real_hands"] = {"data": list(r.real_hands), "share": r.real_hands_p}
     if r.init:
         meta["fine_tuned_from"] = str(r.init)
     return fit(train, val, vocab, r.train_config(), out, data_id=r.data_id(len(mp_dirs)),
@@ -519,6 +547,11 @@ def add_recipe_args(p: argparse.ArgumentParser) -> None:
                         + ")")
     p.add_argument("--no-real", action="store_true",
                    help="train on synthetic signing only")
+    p.add_argument("--real-hands", action="append", metavar="DIR",
+                   help="real people's fingers on synthetic signing: the hands of this converted "
+                        "real data set's train split (repeat for several) replace the synthetic "
+                        "ones, in a second copy of the synthetic set (commands, alphabet) or in "
+                        "a share of the landmark-only streams (signs; --real-hands-p)")
     g = p.add_argument_group("commands and alphabet only")
     g.add_argument("--mix-signers", type=int, metavar="N",
                    help="also train on MediaPipe landmarks of rendered clips of N more signers "
@@ -540,6 +573,9 @@ def add_recipe_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--domain-mask", action="store_true", default=None,
                    help="each real window's softmax over only the classes the real clips hold "
                         "(TrainConfig.domain_mask; default off)")
+    g.add_argument("--real-hands-p", type=float, metavar="P",
+                   help="with --real-hands: the share of landmark-only training streams that "
+                        "get real fingers (default 0.5)")
 
 
 def recipe_from_args(args: argparse.Namespace) -> EmbeddedRecipe | LiveRecipe:
@@ -549,7 +585,8 @@ def recipe_from_args(args: argparse.Namespace) -> EmbeddedRecipe | LiveRecipe:
         raise InputError("--real and --no-real exclude each other")
     # the flags every recipe takes (None: the recipe's own value)
     common = {"epochs": args.epochs, "threads": args.threads, "workers": args.workers,
-              "real": () if args.no_real else (tuple(args.real) if args.real else None)}
+              "real": () if args.no_real else (tuple(args.real) if args.real else None),
+              "real_hands": tuple(args.real_hands) if args.real_hands else None}
     if name == "signs":
         wrong = [f for f, v in (("--mix-signers", args.mix_signers),
                                 ("--check-signers", args.check_signers),
@@ -560,11 +597,12 @@ def recipe_from_args(args: argparse.Namespace) -> EmbeddedRecipe | LiveRecipe:
         live = LiveRecipe()
         live = live.smoke() if args.smoke else live
         over = {**common, "lr": args.lr, "init": args.init, "domain_prior": args.domain_prior,
-                "domain_mask": args.domain_mask}
+                "domain_mask": args.domain_mask, "real_hands_p": args.real_hands_p}
         return replace(live, **{k: v for k, v in over.items() if v is not None})
     wrong = [f for f, v in (("--init", args.init), ("--lr", args.lr),
                             ("--domain-prior", args.domain_prior),
-                            ("--domain-mask", args.domain_mask)) if v is not None]
+                            ("--domain-mask", args.domain_mask),
+                            ("--real-hands-p", args.real_hands_p)) if v is not None]
     if wrong:
         raise InputError(f"{wrong[0]} applies to the signs recipe, not {name!r}")
     rec = EmbeddedRecipe(name)

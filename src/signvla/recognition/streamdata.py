@@ -107,29 +107,36 @@ def random_script(vocab: Vocabulary, rng: np.random.Generator, length: tuple[int
 
 
 def random_streams(vocab: Vocabulary, n_streams: int, signers: list[int], seed: int = 0,
-                   noise: str | None = "mediapipe"):
+                   noise: str | None = "mediapipe", real_hands=None, real_hands_p: float = 0.0):
     """``(signer, script, stream)`` of ``n_streams`` random synthetic streams, signer by signer
     in turn: the live recipe's training and validation streams (and what a probe scoring them
-    must draw, so it sees exactly those)."""
+    must draw, so it sees exactly those). With a ``real_hands`` bank
+    (:class:`~signvla.data.synth.realhands.HandBank`), a ``real_hands_p`` share of the streams
+    (every stream an independent draw) gets real fingers; the scripts stay the same."""
     from signvla.data.synth import generate_stream
 
     rng = np.random.default_rng(seed)
+    pick = np.random.default_rng([seed, 7001])  # its own stream: the scripts do not move
     for i in range(n_streams):
         signer = int(signers[i % len(signers)])
         script = random_script(vocab, rng)
+        bank = real_hands if real_hands is not None and pick.random() < real_hands_p else None
         yield signer, script, generate_stream(" ".join(script), signer=signer, seed=seed, rep=i,
-                                              noise=noise)
+                                              noise=noise, real_hands=bank)
 
 
 def build_stream_clipset(vocab: Vocabulary, n_streams: int, signers: list[int], seed: int = 0,
                          noise: str | None = "mediapipe", spec: FeatureSpec = FEATURES_V1,
                          config: StreamWindowConfig = StreamWindowConfig(),
-                         split: str = "train", desc: str = "streams") -> ClipSet:
-    """Windows from ``n_streams`` random synthetic streams by the given signers."""
+                         split: str = "train", desc: str = "streams", real_hands=None,
+                         real_hands_p: float = 0.0) -> ClipSet:
+    """Windows from ``n_streams`` random synthetic streams by the given signers (a
+    ``real_hands_p`` share of them with the real fingers of the ``real_hands`` bank)."""
     feats: list[np.ndarray] = []
     labels: list[int] = []
     samples: list[Sample] = []
-    for signer, _, st in progress(random_streams(vocab, n_streams, signers, seed, noise),
+    for signer, _, st in progress(random_streams(vocab, n_streams, signers, seed, noise,
+                                                 real_hands, real_hands_p),
                                   total=n_streams, desc=desc):
         f = spec.compute(st.truth)
         w, y = stream_windows(f, st.segments, vocab, config)

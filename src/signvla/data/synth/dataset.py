@@ -44,6 +44,9 @@ class SynthConfig:
     noise: str = "mediapipe"  # tracking-noise preset of the landmark files (none = exact)
     width: int = 640  # rendered/projected image width
     height: int = 480  # rendered/projected image height
+    real_hands: tuple[str, ...] = ()  # converted real data sets whose train-split hands replace
+    #   the synthetic fingers (signvla.data.synth.realhands); () keeps the synthetic hands
+    real_hands_p: float = 1.0  # fraction of the clips that get real hands (the rest keep theirs)
 
     def __post_init__(self) -> None:
         if self.vocab not in VOCABULARIES:
@@ -54,6 +57,17 @@ class SynthConfig:
             raise InputError(f"--reps {self.reps} must be >= 1")
         if self.seed < 0:
             raise InputError(f"--seed {self.seed} must be >= 0")
+        object.__setattr__(self, "real_hands", tuple(str(d) for d in self.real_hands))
+        if not 0.0 < self.real_hands_p <= 1.0:
+            raise InputError(f"--real-hands-p {self.real_hands_p} must lie in (0, 1]")
+        if self.real_hands and self.video:
+            raise InputError("--real-hands changes the landmark files only; it cannot go with "
+                             "--video (the rendered hands would not be the landmarks' hands)")
+        for d in self.real_hands:
+            if not (Path(d) / "splits.csv").is_file():
+                raise InputError(f"--real-hands {d}: not a converted data set (no splits.csv); "
+                                 f"bring the real sources in with scripts/real_data.sh "
+                                 f"(docs/datasets.md)")
         from signvla.data.synth.variation import NOISE_PRESETS
 
         if self.noise not in NOISE_PRESETS:
@@ -86,6 +100,10 @@ def generate_dataset(out: str | os.PathLike, config: SynthConfig,
     root = Path(out)
     manifest = root / "synth.json"
     cfg = asdict(config)
+    if not config.real_hands:  # a set without real hands keeps the fingerprint it always had
+        del cfg["real_hands"], cfg["real_hands_p"]
+    else:
+        cfg["real_hands"] = list(config.real_hands)
     lexicon = lexicon_digest()
     if manifest.is_file():
         try:
@@ -113,6 +131,11 @@ def generate_dataset(out: str | os.PathLike, config: SynthConfig,
     signers = [make_signer(i, config.seed, config.width, config.height) for i in range(config.signers)]
     split_of = assign_signer_splits([s.signer_id for s in signers], seed=config.seed)
     noise = get_noise(config.noise)
+    bank = None
+    if config.real_hands:
+        from signvla.data.synth.realhands import HandBank
+
+        bank = HandBank.from_datasets(config.real_hands)
     samples: list[Sample] = []
     made = kept = 0
     jobs = [(s, g, r) for s in signers for g in glosses for r in range(config.reps)]
@@ -129,6 +152,12 @@ def generate_dataset(out: str | os.PathLike, config: SynthConfig,
                 perf = generate_performance(gloss, signer, config.seed, rep)
                 seq = ground_truth(perf, {"gloss": gloss, "seed": config.seed, "rep": rep,
                                           "noise": config.noise})
+                if bank is not None:
+                    from signvla.data.synth.realhands import transplant_hands
+
+                    rng = sample_rng(signer, gloss, rep, "real-hands")
+                    if rng.random() < config.real_hands_p:
+                        seq, _ = transplant_hands(seq, bank, rng)
                 if config.noise != "none":
                     lm, pr, wd, sc = apply_tracking_noise(
                         seq.landmarks, seq.present, seq.world, noise,

@@ -72,17 +72,21 @@ def generate_stream(glosses: str | list[str], signer: Signer | int | str | None 
                     gap: tuple[float, float] = (0.5, 1.2), lead: tuple[float, float] = (0.6, 1.0),
                     noise: TrackingNoise | str | None = None,
                     variation: SampleVariation | None = None, optics: bool | None = None,
-                    progress=None) -> Stream:
+                    progress=None, real_hands=None) -> Stream:
     """Signs one after another separated by idle gaps of ``gap`` seconds (drawn per gap; IDLE
     variants drawn too), with ``lead`` seconds of idle before the first and after the last.
 
     ``noise`` degrades the landmark truth like MediaPipe would (rendered frames never are);
     ``optics`` is the renderer's lens switch (None: the renderer's default); ``progress(total)
-    -> bar`` shows the rendering."""
+    -> bar`` shows the rendering; ``real_hands`` (a :class:`~signvla.data.synth.realhands.
+    HandBank`) gives the landmark truth real fingers before the noise (the rendered frames keep
+    the synthetic hands, so it cannot go with ``render``)."""
     gl = parse_glosses(glosses)
     s = resolve_signer(signer, seed)
     if not (0 <= gap[0] <= gap[1]) or not (0 <= lead[0] <= lead[1]):
         raise InputError(f"gap {gap} and lead {lead} must be ranges of non-negative seconds")
+    if real_hands is not None and render:
+        raise InputError("real hands change the landmarks only; they cannot go with render")
     rng = sample_rng(s, " ".join(gl), rep, "stream")
     var = variation or SampleVariation()
     variants = idle_variants()
@@ -98,6 +102,11 @@ def generate_stream(glosses: str | list[str], signer: Signer | int | str | None 
     items.append((IDLE, {"variant": "rest", "seconds": rng.uniform(*lead)}))
     perf = build_timeline(items, s, rng, var)
     truth = ground_truth(perf, {"glosses": list(gl), "seed": seed, "rep": rep, "stream": True})
+    if real_hands is not None:
+        from signvla.data.synth.realhands import transplant_hands
+
+        truth, _ = transplant_hands(truth, real_hands,
+                                    sample_rng(s, " ".join(gl), rep, "stream-real-hands"))
     if noise is not None:
         nz = get_noise(noise) if isinstance(noise, str) else noise
         lm, pr, wd, sc = apply_tracking_noise(truth.landmarks, truth.present, truth.world, nz,
