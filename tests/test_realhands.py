@@ -217,3 +217,27 @@ def test_streams_with_real_hands_keep_their_scripts_timing_and_wrists():
     changed = [not np.array_equal(a.truth.landmarks, c.truth.landmarks)
                for (_, _, a), (_, _, c) in zip(base, some, strict=True)]
     assert 0 < sum(changed) < len(changed)
+
+
+def test_cli_stream_takes_real_hands_and_refuses_what_cannot_have_them(tmp_path, capsys):
+    from signvla.cli import main
+    from signvla.landmarks.sequence import LandmarkSequence
+
+    real = _real_standin(tmp_path / "real")
+    assert main(["synth", "--stream", "BOOK CUP", "--out", str(tmp_path / "st"), "--noise",
+                 "none", "--real-hands", str(real), "--json", "-q"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["real_hands"] == [str(real)]
+    seq = LandmarkSequence.load(tmp_path / "st" / "stream.npz")
+    assert seq.meta["real_hands"]["replaced"] > 0.9
+    for extra, needle in ((["--stream", "BOOK", "--video"], "cannot go with --video"),
+                          (["--check-render"], "--check-render reads rendered video"),
+                          (["--real-hands-p", "0.5"], None)):
+        argv = ["synth", "--out", str(tmp_path / "x"), *extra, "--json", "-q"]
+        if needle is not None:
+            argv += ["--real-hands", str(real)]
+        assert main(argv) == 1
+        out = json.loads(capsys.readouterr().out)
+        assert out["ok"] is False
+        assert (needle or "--real-hands-p 0.5 needs --real-hands") in out["error"]
+    assert not (tmp_path / "x").exists()

@@ -73,8 +73,15 @@ def _stream(args, root: Path) -> dict:
 
     w, h = args.size
     signer = make_signer(args.signer, args.seed, w, h)
+    bank = None
+    if args.real_hands:
+        from signvla.data.synth.dataset import SynthConfig
+        from signvla.data.synth.realhands import HandBank
+
+        SynthConfig(real_hands=tuple(args.real_hands), video=args.video)  # checks, named
+        bank = HandBank.from_datasets(args.real_hands)
     st = generate_stream(args.stream, signer, seed=args.seed, render=args.video,
-                         noise=None if args.noise == "none" else args.noise)
+                         noise=None if args.noise == "none" else args.noise, real_hands=bank)
     root.mkdir(parents=True, exist_ok=True)
     st.truth.save(root / "stream.npz")
     files = {"landmarks": "stream.npz", "timings": "stream.json"}
@@ -88,6 +95,8 @@ def _stream(args, root: Path) -> dict:
            "left_handed": signer.left_handed, "seed": args.seed, "fps": st.fps,
            "frames": len(st.truth), "segments": st.segments, "files": files,
            "landmark_noise": args.noise}
+    if args.real_hands:
+        doc["real_hands"] = list(args.real_hands)
     from signvla.files import atomic_write_text
 
     atomic_write_text(root / "stream.json", json.dumps(doc, indent=1))
@@ -134,6 +143,11 @@ def cmd_synth(args) -> dict:
     root = Path(args.out)
     if args.stream is not None and args.check_render:
         raise InputError("choose one of --stream and --check-render")
+    if args.real_hands and args.check_render:
+        raise InputError("--real-hands changes landmark files; --check-render reads rendered "
+                         "video, which keeps the synthetic hands")
+    if args.real_hands_p != 1.0 and not args.real_hands:
+        raise InputError(f"--real-hands-p {args.real_hands_p} needs --real-hands DATASET")
     if args.stream is not None:
         return _stream(args, root)
     if args.check_render:
