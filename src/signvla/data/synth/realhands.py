@@ -142,6 +142,18 @@ def _nearest(query: np.ndarray, bank: np.ndarray, bank_sq: np.ndarray, k: int,
     return pick, np.sqrt(np.maximum(d[np.arange(len(query)), pick], 0.0))
 
 
+def _moving_mean(x: np.ndarray, w: np.ndarray, n: int) -> np.ndarray:
+    """Centred moving average of ``x`` (T, 2, 21, 3) over ``n`` frames, counting only the
+    frames where ``w`` (T, 2) is true."""
+    lo, hi = n // 2, n - 1 - n // 2
+    xs = np.pad(x * w[..., None, None], [(lo, hi), (0, 0), (0, 0), (0, 0)])
+    ws = np.pad(w.astype(np.float64), [(lo, hi), (0, 0)])
+    t = len(x)
+    num = sum(xs[i:i + t] for i in range(n))
+    den = sum(ws[i:i + t] for i in range(n))
+    return num / np.maximum(den, 1e-9)[..., None, None]
+
+
 def transplant_hands(seq: LandmarkSequence, bank: HandBank, rng: np.random.Generator, *,
                      k: int = 5, smooth: int = 3, max_distance: float = np.inf,
                      one_owner: bool = True) -> tuple[LandmarkSequence, float]:
@@ -169,16 +181,8 @@ def transplant_hands(seq: LandmarkSequence, bank: HandBank, rng: np.random.Gener
     use = np.zeros(ok.shape, bool)
     chosen[ok] = shapes[pick].astype(np.float64)
     use[ok] = dist <= max_distance
-    if smooth > 1:  # a moving average over each hand's replaced frames
-        w = use.astype(np.float64)
-        kern = np.ones(smooth)
-        num = np.stack([np.apply_along_axis(lambda c: np.convolve(c, kern, "same"), 0,
-                                            chosen[:, h].reshape(len(chosen), -1) * w[:, h, None])
-                        for h in range(2)], axis=1)
-        den = np.stack([np.convolve(w[:, h], kern, "same") for h in range(2)], axis=1)
-        chosen = np.where(use[..., None, None],
-                          num.reshape(chosen.shape) / np.maximum(den, 1e-9)[..., None, None],
-                          0.0)
+    if smooth > 1:  # a centred moving average over each hand's replaced frames
+        chosen = np.where(use[..., None, None], _moving_mean(chosen, use, smooth), 0.0)
     chosen[:, 0, :, 2] *= -1.0  # back to a left hand in slot 0
     placed = np.einsum("thkd,thcd->thkc", chosen, rot) * scale[..., None, None]
     iso_wrist = lm[:, :, _WRIST:_WRIST + 1] * np.array([aspect, 1.0, aspect])
