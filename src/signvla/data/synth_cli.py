@@ -75,10 +75,10 @@ def _stream(args, root: Path) -> dict:
     signer = make_signer(args.signer, args.seed, w, h)
     bank = None
     if args.real_hands:
-        from signvla.data.synth.dataset import SynthConfig
+        from signvla.data.synth.dataset import check_real_hands
         from signvla.data.synth.realhands import HandBank
 
-        SynthConfig(real_hands=tuple(args.real_hands), video=args.video)  # checks, named
+        check_real_hands(tuple(args.real_hands), args.video)
         bank = HandBank.from_datasets(args.real_hands)
     st = generate_stream(args.stream, signer, seed=args.seed, render=args.video,
                          noise=None if args.noise == "none" else args.noise, real_hands=bank)

@@ -60,14 +60,7 @@ class SynthConfig:
         object.__setattr__(self, "real_hands", tuple(str(d) for d in self.real_hands))
         if not 0.0 < self.real_hands_p <= 1.0:
             raise InputError(f"--real-hands-p {self.real_hands_p} must lie in (0, 1]")
-        if self.real_hands and self.video:
-            raise InputError("--real-hands changes the landmark files only; it cannot go with "
-                             "--video (the rendered hands would not be the landmarks' hands)")
-        for d in self.real_hands:
-            if not (Path(d) / "splits.csv").is_file():
-                raise InputError(f"--real-hands {d}: not a converted data set (no splits.csv); "
-                                 f"bring the real sources in with scripts/real_data.sh "
-                                 f"(docs/datasets.md)")
+        check_real_hands(self.real_hands, self.video)
         from signvla.data.synth.variation import NOISE_PRESETS
 
         if self.noise not in NOISE_PRESETS:
@@ -80,6 +73,19 @@ class SynthConfig:
                 get_sign(g)
             except KeyError as exc:
                 raise InputError(f"vocabulary {self.vocab!r}: {exc.args[0]}") from None
+
+
+def check_real_hands(dirs: tuple[str, ...], video: bool) -> None:
+    """``--real-hands`` folders are converted data sets, and real fingers go on landmark files
+    only (one named error before any work)."""
+    if dirs and video:
+        raise InputError("--real-hands changes the landmark files only; it cannot go with "
+                         "--video (the rendered hands would not be the landmarks' hands)")
+    for d in dirs:
+        if not (Path(d) / "splits.csv").is_file():
+            raise InputError(f"--real-hands {d}: not a converted data set (no splits.csv); "
+                             f"bring the real sources in with scripts/real_data.sh "
+                             f"(docs/datasets.md)")
 
 
 def _loads_ok(path: Path) -> bool:
