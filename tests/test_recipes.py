@@ -130,7 +130,7 @@ def test_a_recipe_whose_real_data_is_absent_says_how_to_bring_it_in(tmp_path):
     for name in ("signs", "commands"):  # and the real hands' data sets
         r = _signvla("recipe", name, "--no-real", "--real-hands", str(tmp_path / "gone"),
                      "--work", str(work), "--json")
-        assert r.returncode == 1 and f"real data set {tmp_path / 'gone'} not found" in r.stderr
+        assert r.returncode == 1 and f"--real-hands {tmp_path / 'gone'}: not a converted" in r.stderr
         assert "Traceback" not in r.stderr and not work.exists()
     assert LiveRecipe().real == REAL_DATA["signs"] and LiveRecipe().smoke().real == ()
     # the live model reads the other recipes' real sets; Detectron's words are not (yet) among

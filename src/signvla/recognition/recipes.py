@@ -151,7 +151,10 @@ class EmbeddedRecipe:
         return replace(self, signers=3, epochs=1, real=(), seeds=self.seeds[:1])
 
     def check_real(self) -> None:
-        check_real_sets(tuple(self.real or ()) + self.real_hands)
+        from signvla.data.synth.dataset import check_real_hands
+
+        check_real_sets(self.real or ())
+        check_real_hands(self.real_hands, video=False)
 
 
 def check_real_sets(dirs: tuple[str, ...]) -> None:
@@ -415,7 +418,10 @@ class LiveRecipe:
                        streams=4, val_streams=2, epochs=1, workers=1, real=())
 
     def check_real(self) -> None:
-        check_real_sets(tuple(self.real or ()) + self.real_hands)
+        from signvla.data.synth.dataset import check_real_hands
+
+        check_real_sets(self.real or ())
+        check_real_hands(self.real_hands, video=False)
 
 
 def _render_job(folder: str, job: RenderJob, optics: bool) -> int:
