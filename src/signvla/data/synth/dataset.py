@@ -139,11 +139,10 @@ def generate_dataset(out: str | os.PathLike, config: SynthConfig,
     noise = get_noise(config.noise)
     bank = None
     if config.real_hands:
+        from signvla.console import info
         from signvla.data.synth.realhands import HandBank
 
         bank = HandBank.from_datasets(config.real_hands)
-        from signvla.console import info
-
         info(f"real hands: {len(bank)} hands of {', '.join(bank.owners)} "
              f"for {config.real_hands_p:.0%} of the clips")
     samples: list[Sample] = []

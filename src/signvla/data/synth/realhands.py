@@ -63,7 +63,7 @@ class HandBank:
     """Right-hand-canonical real articulations and the recorder each came from."""
 
     shapes: np.ndarray  # (N, 21, 3) float32 palm-frame shapes (palm size 1)
-    owner: np.ndarray  # (N,) int index into owners: the recorder (data set + participant)
+    owner: np.ndarray  # (N,) int index into owners: the recorder each shape came from
     owners: tuple[str, ...]  # the recorder's name per owner index (a data set's folder name:
     #   the tutorial sets' participant ids name takes, not people)
 
