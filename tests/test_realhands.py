@@ -103,7 +103,7 @@ def test_bank_limits_each_owner_and_refuses_an_empty_source():
     bank = HandBank.from_sequences([("a", seq)], max_per_owner=5)
     assert len(bank) == 5
     empty = seq.__class__.empty(10)
-    with pytest.raises(InputError, match="no real hand"):
+    with pytest.raises(InputError, match="no hand in the sequences given"):
         HandBank.from_sequences([("a", empty)])
 
 
@@ -120,6 +120,14 @@ def _real_standin(root, glosses=("V", "Y", "B")):
                                   landmarks=rel))
     write_splits(root, samples)
     return root
+
+
+def test_a_bank_of_folders_without_landmarks_is_named(tmp_path):
+    root = tmp_path / "raw"
+    root.mkdir()
+    write_splits(root, [Sample(participant="p1", video="a.mp4", gloss="A")])
+    with pytest.raises(InputError, match=f"no hand in the train split of {root}.*signvla extract"):
+        HandBank.from_datasets([root])
 
 
 def test_from_datasets_reads_only_the_train_split(tmp_path):

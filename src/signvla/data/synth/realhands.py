@@ -76,16 +76,18 @@ class HandBank:
 
     @classmethod
     def from_sequences(cls, seqs: Iterable[tuple[str, LandmarkSequence]],
-                       max_per_owner: int | None = 20000, seed: int = 0) -> HandBank:
+                       max_per_owner: int | None = 20000, seed: int = 0,
+                       source: str = "the sequences given") -> HandBank:
         """Every present hand of each (owner, sequence) pair; at most ``max_per_owner`` frames
-        (a random subset) per owner, so one prolific recorder does not fill the bank."""
+        (a random subset) per owner, so one prolific recorder does not fill the bank.
+        ``source`` names where they came from in the error when there is no hand at all."""
         per: dict[str, list[np.ndarray]] = {}
         for name, seq in seqs:
             local, _, _, ok = palm_frames(seq.landmarks, seq.present, seq.aspect)
             if ok.any():
                 per.setdefault(name, []).append(local[ok].astype(np.float32))
         if not per:
-            raise InputError("no real hand found to build a hand bank from")
+            raise InputError(f"no hand in {source} to build a hand bank from")
         rng = np.random.default_rng(seed)
         shapes, owner = [], []
         for i, name in enumerate(sorted(per)):
@@ -111,7 +113,10 @@ class HandBank:
                     if s.landmarks:
                         yield tag, ds.load(s)
 
-        return cls.from_sequences(items(), max_per_owner=max_per_owner, seed=seed)
+        roots = [str(r) for r in roots]
+        return cls.from_sequences(items(), max_per_owner=max_per_owner, seed=seed,
+                                  source=f"the {split} split of {', '.join(roots)} (are its "
+                                         f"landmarks extracted? signvla extract)")
 
     def __len__(self) -> int:
         return len(self.shapes)
