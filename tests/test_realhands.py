@@ -240,6 +240,7 @@ def test_cli_stream_takes_real_hands_and_refuses_what_cannot_have_them(tmp_path,
     assert seq.meta["real_hands"]["replaced"] > 0.9
     for extra, needle in ((["--stream", "BOOK", "--video"], "cannot go with --video"),
                           (["--check-render"], "--check-render reads rendered video"),
+                          (["--stream", "BOOK", "--real-hands-p", "0.5"], "applies to data sets"),
                           (["--real-hands-p", "0.5"], None)):
         argv = ["synth", "--out", str(tmp_path / "x"), *extra, "--json", "-q"]
         if needle is not None:

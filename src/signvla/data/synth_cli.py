@@ -149,6 +149,9 @@ def cmd_synth(args) -> dict:
     if args.real_hands_p != 1.0 and not args.real_hands:
         raise InputError(f"--real-hands-p {args.real_hands_p} needs --real-hands DATASET")
     if args.stream is not None:
+        if args.real_hands_p != 1.0:
+            raise InputError(f"--real-hands-p {args.real_hands_p} applies to data sets; a "
+                             f"--stream gets real hands throughout")
         return _stream(args, root)
     if args.check_render:
         return _check(args, root)

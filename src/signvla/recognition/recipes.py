@@ -479,8 +479,7 @@ def train_live(recipe: LiveRecipe, out: str | Path, mp_dirs: list[Path] | None =
         from signvla.data.synth.realhands import HandBank
 
         bank = HandBank.from_datasets(r.real_hands)
-        info(f"real hands: {len(bank)} hands of {', '.join(bank.owners)} for "
-             f"{r.real_hands_p:.0%} of the training streams")
+        info(f"real hands: {bank.describe()} for {r.real_hands_p:.0%} of the training streams")
     train = build_stream_clipset(vocab, r.streams, list(LIVE_TRAIN_SIGNERS), seed=r.seed,
                                  noise=r.noise, config=wcfg, desc="train streams",
                                  real_hands=bank, real_hands_p=r.real_hands_p)

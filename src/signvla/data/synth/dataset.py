@@ -143,8 +143,7 @@ def generate_dataset(out: str | os.PathLike, config: SynthConfig,
         from signvla.data.synth.realhands import HandBank
 
         bank = HandBank.from_datasets(config.real_hands)
-        info(f"real hands: {len(bank)} hands of {', '.join(bank.owners)} "
-             f"for {config.real_hands_p:.0%} of the clips")
+        info(f"real hands: {bank.describe()} for {config.real_hands_p:.0%} of the clips")
     samples: list[Sample] = []
     made = kept = 0
     jobs = [(s, g, r) for s in signers for g in glosses for r in range(config.reps)]

@@ -121,6 +121,10 @@ class HandBank:
     def __len__(self) -> int:
         return len(self.shapes)
 
+    def describe(self) -> str:
+        """One line for a log: how many hands of which recorders."""
+        return f"{len(self)} hands of {', '.join(self.owners)}"
+
 
 def match_keys(local: np.ndarray) -> np.ndarray:
     """What a synthetic and a real articulation are matched on: the palm-plane (u, v) shape
