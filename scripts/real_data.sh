@@ -11,6 +11,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 S=${SIGNVLA:-.venv/bin/signvla}
 REAL=${REAL:-runs/real} DATA=${DATA:-runs/data}  # override to write elsewhere
+# frame size for the landmark files the corpora store without one (docs/landmarks.md):
+# "estimate" (from each data set's hands), "keep" (aspect 1), or WxH
+IMAGE_SIZE=${IMAGE_SIZE:-keep}
 mkdir -p "$REAL" "$DATA" "$REAL/src"
 
 # name  owner/repo  commit  paths (space-separated)  destination under runs/real
@@ -57,7 +60,7 @@ echo '{"-": "IDLE"}' > "$REAL/traduttore_map.json"
 convert() {  # out, then the dataset arguments
   local out=$1; shift
   if [[ -f "$DATA/$out/splits.csv" ]]; then echo "have $DATA/$out"; return; fi
-  "$S" dataset "$@" --out "$DATA/$out" -q
+  "$S" dataset "$@" --image-size "$IMAGE_SIZE" --out "$DATA/$out" -q
   echo "converted $DATA/$out"
 }
 convert asl_tester npy "$REAL/asl_tester" --vocab all

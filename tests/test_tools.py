@@ -203,3 +203,28 @@ def test_score_real_streams_commits_synthetic_isolated_clips(tmp_path):
                         str(tmp_path / "none"), "--checkpoint", "signs"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "no splits.csv there" in r.stderr
+
+
+def test_check_aspect_finds_known_frame_sizes_of_pose_files(tmp_path):
+    """The aspect probe on .pose recordings written at three known frame sizes (the synthetic
+    signer's hands with real palm proportions, tests/test_aspect.py): each estimated from the
+    others' calibration within a few per cent."""
+    from dataclasses import replace
+
+    from tests.test_aspect import GLOSSES, recorded_at
+
+    from signvla.landmarks.pose_format import write_pose
+
+    files = []
+    for size in ((1280, 720), (640, 480), (800, 800)):
+        clip = recorded_at(GLOSSES[:2], size[0] / size[1])[0]
+        f = tmp_path / f"{size[0]}x{size[1]}.pose"
+        write_pose(replace(clip, image_size=size), f)
+        files.append(str(f))
+    r = subprocess.run([sys.executable, str(REPO / "tools" / "check_aspect.py"), *files, "--json"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert len(out["recordings"]) == 3
+    for row in out["recordings"]:
+        assert abs(row["error_pct"]) < 5, row

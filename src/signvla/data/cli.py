@@ -47,6 +47,10 @@ def add_dataset_args(p: argparse.ArgumentParser) -> None:
                    help="npy: the sequence numbers each signer recorded (e.g. "
                         "alex:0-29,danial:30-59); makes the splits signer-disjoint and leaves "
                         "out sequences outside every range")
+    p.add_argument("--image-size", default="keep", metavar="keep|estimate|WxH",
+                   help="landmark files the corpus stores without a frame size (npy, gislr): "
+                        "keep them so (read at aspect 1), estimate the camera's aspect from the "
+                        "data set's hands, or give the size (e.g. 1280x720); default: keep")
     p.add_argument("--signer-pattern",
                    help="folder: regex with a (?P<signer>...) group matched at the file name start")
 
@@ -80,7 +84,7 @@ def cmd_dataset(args: argparse.Namespace) -> dict:
             fractions=fractions,  # type: ignore[arg-type]
             seed=args.seed, link=args.link, limit_per_gloss=args.limit_per_gloss, fps=args.fps,
             mirrored=args.mirrored, csv=args.csv, hand=args.hand, clip_frames=args.clip_frames,
-            keep_implausible=args.keep_implausible, **kw)
+            keep_implausible=args.keep_implausible, image_size=args.image_size, **kw)
     except (KeyError, ValueError) as exc:
         raise InputError(str(exc).strip('"')) from None
     rep = convert(args.kind, args.root, args.out, config)
@@ -88,6 +92,10 @@ def cmd_dataset(args: argparse.Namespace) -> dict:
          f"{rep['signers']} signers -> {rep['out']}/splits.csv "
          f"(train {rep['per_split']['train']}, val {rep['per_split']['val']}, "
          f"test {rep['per_split']['test']}; signer-disjoint: {rep['signer_disjoint']})")
+    if rep["image_size"].get("files"):
+        info(f"frame size {rep['image_size']['image_size'][0]}x{rep['image_size']['image_size'][1]}"
+             f" written into {rep['image_size']['files']} landmark files "
+             f"({rep['image_size']['source']})")
     if rep.get("missing_glosses"):
         info(f"not found in the corpus: {', '.join(rep['missing_glosses'])}")
     if rep["kind"] not in ("gislr", "npy"):

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from signvla.console import warn
 from signvla.data.dataset import SPLITS, Sample, stratified_signer_splits, write_splits
 from signvla.errors import InputError
@@ -49,6 +51,9 @@ class AdapterConfig:
     signer_ranges: tuple[tuple[str, int, int], ...] = ()  # npy adapter: (signer, first, last)
     #   sequence numbers each signer recorded (tutorial collectors number every signer's takes
     #   from a start index); sequences outside every range are left out: their signer is unknown
+    image_size: str = "keep"  # landmark files the corpus stores without a frame size: "keep"
+    #   (read at aspect 1), "estimate" (the aspect the data set's hands give,
+    #   signvla.landmarks.aspect), or "WxH" (the camera's size, where the user knows it)
 
     def __post_init__(self) -> None:
         if self.splits not in SPLIT_MODES:
@@ -71,6 +76,7 @@ class AdapterConfig:
             if len(r) != 3 or not str(r[0]) or int(r[1]) < 0 or int(r[2]) < int(r[1]):
                 raise ValueError(f"bad signer range {r!r}: expected (signer, first, last) with "
                                  "0 <= first <= last")
+        parse_image_size(self.image_size)
         try:
             re.compile(self.signer_pattern)
         except re.error as exc:
@@ -240,6 +246,61 @@ def signer_of(ranges: tuple[tuple[str, int, int], ...], number: int) -> str | No
     return None
 
 
+IMAGE_SIZE_MODES = ("keep", "estimate")
+
+
+def parse_image_size(text: str) -> str | tuple[int, int]:
+    """"keep", "estimate" or "WxH" -> the mode or (W, H); a ValueError naming the choices."""
+    if text in IMAGE_SIZE_MODES:
+        return text
+    m = re.fullmatch(r"\s*(\d+)\s*[xX:]\s*(\d+)\s*", str(text))
+    if not m or int(m.group(1)) < 1 or int(m.group(2)) < 1:
+        raise ValueError(f"bad image size {text!r}; choose one of: keep, estimate, or WxH "
+                         f"(e.g. 1280x720)")
+    return int(m.group(1)), int(m.group(2))
+
+
+def apply_image_size(out: Path, samples: list[Sample], mode: str) -> dict[str, Any]:
+    """Give the written landmark files that have no frame size one (``mode``: "estimate" or
+    "WxH"; "keep" leaves them). One estimate for the whole data set: one clip's hands are too
+    few to tell the aspect (docs/landmarks.md, "Files without a frame size")."""
+    from signvla.landmarks.aspect import estimate_aspect, hand_frames
+    from signvla.landmarks.sequence import LandmarkSequence
+
+    how = parse_image_size(mode)
+    rep: dict[str, Any] = {"mode": mode, "files": 0}
+    if how == "keep":
+        return rep
+    todo, hands = [], []
+    for p in dict.fromkeys(out / s.landmarks for s in samples if s.landmarks):
+        seq = LandmarkSequence.load(p)  # two passes: a large corpus need not fit in memory
+        if seq.image_size[0] <= 0 or seq.image_size[1] <= 0:
+            todo.append(p)
+            if how == "estimate":
+                hands.append(hand_frames([seq])[::4])  # every 4th frame: neighbours agree
+    if not todo:
+        return rep
+    if how == "estimate":
+        est = estimate_aspect(np.concatenate(hands) if hands else np.zeros((0, 21, 3)))
+        if est is None:
+            warn(f"too few hands in {out} to estimate the aspect; its files stay without a "
+                 f"frame size (read at aspect 1); give --image-size WxH if you know it")
+            return rep
+        size, note = est.image_size(), f"estimated from the data set's hands: {est.describe()}"
+        rep.update(aspect=round(est.aspect, 4), low=round(est.low, 4), high=round(est.high, 4),
+                   hand_frames=est.frames)
+    else:
+        size, note = how, f"given: {how[0]}x{how[1]}"
+        rep["aspect"] = round(how[0] / how[1], 4)
+    for p in todo:
+        seq = LandmarkSequence.load(p)
+        seq.image_size = size
+        seq.meta["image_size_source"] = note
+        seq.save(p)
+    rep.update(files=len(todo), image_size=list(size), source=note)
+    return rep
+
+
 def finish(kind: str, root: Path, out: Path, samples: list[Sample], mapper: GlossMapper,
            config: AdapterConfig, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Apply splits, write splits.csv, and report."""
@@ -248,15 +309,17 @@ def finish(kind: str, root: Path, out: Path, samples: list[Sample], mapper: Glos
                          f"{config.vocabulary!r} ({mapper.report()['dropped_rows_not_in_vocabulary']} "
                          f"rows dropped); try --vocab all or a --gloss-map")
     samples, disjoint = make_splits(samples, config)
+    size = apply_image_size(out, samples, config.image_size)
     write_splits(out, samples)
     per_split = {sp: sum(s.split == sp for s in samples) for sp in SPLITS}
     rep = {"kind": kind, "root": str(root), "out": str(out), "samples": len(samples),
            "per_split": per_split, "signers": len({s.participant for s in samples}),
            "signer_disjoint": disjoint, "split_mode": config.splits, **mapper.report(),
-           **(extra or {})}
+           "image_size": size, **(extra or {})}
     return rep
 
 
-__all__ = ["AdapterConfig", "GlossMapper", "LINK_MODES", "SPLIT_MODES", "finish",
-           "load_gloss_map", "make_splits", "normalize_gloss", "parse_signer_ranges",
+__all__ = ["AdapterConfig", "GlossMapper", "IMAGE_SIZE_MODES", "LINK_MODES", "SPLIT_MODES", "finish",
+           "apply_image_size", "load_gloss_map", "make_splits", "normalize_gloss",
+           "parse_image_size", "parse_signer_ranges",
            "place_video", "signer_of"]
