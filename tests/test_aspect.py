@@ -127,3 +127,32 @@ def test_dataset_cli_refuses_a_bad_image_size(tmp_path, capsys):
     assert code != 0 and out["ok"] is False
     assert "'wide'" in out["error"] and "estimate" in out["error"]
     assert not (tmp_path / "ds" / "splits.csv").exists()
+
+
+def test_recognize_reads_a_sizeless_landmark_file_at_the_given_frame_size(tmp_path, capsys):
+    """`recognize --image-size WxH` gives a sizeless file the camera's aspect: the clip written
+    at 16:9 without its size reads as the same clip with its size stored; a bad value or a
+    video is refused before any work."""
+    import json
+
+    pytest.importorskip("torch", reason="the recognizer needs torch (extra 'torch')")
+    from signvla.cli import main
+
+    clip = recorded_at(("YES",), 16 / 9)[0]
+    clip.save(tmp_path / "bare.npz")
+    replace(clip, image_size=(1280, 720)).save(tmp_path / "sized.npz")
+
+    def run(*argv):
+        capsys.readouterr()
+        code = main(["recognize", *argv, "--json", "-q"])
+        return code, json.loads(capsys.readouterr().out)
+
+    _, sized = run(str(tmp_path / "sized.npz"))
+    _, bare = run(str(tmp_path / "bare.npz"))
+    _, given = run(str(tmp_path / "bare.npz"), "--image-size", "1280x720")
+    assert bare["image_size"] == [0, 0] and given["image_size"] == [1280, 720]
+    assert given["top"] == sized["top"] and bare["top"] != sized["top"]
+    code, bad = run(str(tmp_path / "bare.npz"), "--image-size", "estimate")
+    assert code != 0 and bad["ok"] is False and "'estimate'" in bad["error"]
+    code, vid = run(str(tmp_path / "clip.mp4"), "--image-size", "640x480")
+    assert code != 0 and "landmark files" in vid["error"]

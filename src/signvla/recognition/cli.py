@@ -269,6 +269,9 @@ def add_recognize_args(p: argparse.ArgumentParser) -> None:
                    help=LEFT_HANDED_HELP)
     p.add_argument("--hand", choices=("left", "right"), default="right",
                    help="whose hand one-hand (63-value) .npy vectors hold (default: %(default)s)")
+    p.add_argument("--image-size", metavar="WxH",
+                   help="the camera's frame size for a landmark file that stores none (e.g. "
+                        "1280x720; default: read at aspect 1); docs/landmarks.md")
 
 
 def cmd_recognize(args: argparse.Namespace) -> dict[str, Any]:
@@ -276,8 +279,28 @@ def cmd_recognize(args: argparse.Namespace) -> dict[str, Any]:
 
     if args.top < 1:
         raise InputError(f"--top must be >= 1, got {args.top}")
+    size = None
+    if args.image_size is not None:
+        from signvla.data.adapters.common import parse_image_size
+        from signvla.recognition.predict import is_landmark_input
+
+        try:
+            size = parse_image_size(args.image_size)
+        except ValueError:
+            size = None
+        if not isinstance(size, tuple):
+            raise InputError(f"--image-size must be WxH (e.g. 1280x720), got {args.image_size!r}")
+        if not is_landmark_input(args.clip):
+            raise InputError(f"--image-size applies to landmark files; {args.clip} is read by "
+                             f"MediaPipe, which knows its frame size")
     rec = load_recognizer(args.checkpoint, left_handed=args.left_handed)
     seq = load_clip(args.clip, args.extractor, args.mirrored, args.hand)
+    if size is not None:
+        if seq.image_size[0] > 0 and seq.image_size[1] > 0 and seq.image_size != size:
+            warn(f"{args.clip} stores its frame size {seq.image_size[0]}x{seq.image_size[1]}; "
+                 f"--image-size {size[0]}x{size[1]} is ignored")
+        else:
+            seq.image_size = size
     counts = seq.hand_counts()
     if counts["hands0"] == counts["frames"]:
         raise InputError(f"{args.clip}: no hand was detected in any of its {counts['frames']} "
@@ -299,4 +322,4 @@ def cmd_recognize(args: argparse.Namespace) -> dict[str, Any]:
             "gloss": top[0][0], "confidence": top[0][1],
             "top": [{"gloss": g, "prob": p} for g, p in top], "frames": counts,
             "convention": seq.meta.get("convention"), "ood": ood.to_dict(),
-            "left_handed": args.left_handed}
+            "image_size": list(seq.image_size), "left_handed": args.left_handed}
