@@ -156,3 +156,18 @@ def test_recognize_reads_a_sizeless_landmark_file_at_the_given_frame_size(tmp_pa
     assert code != 0 and bad["ok"] is False and "'estimate'" in bad["error"]
     code, vid = run(str(tmp_path / "clip.mp4"), "--image-size", "640x480")
     assert code != 0 and "landmark files" in vid["error"]
+
+
+def test_a_data_set_of_two_cameras_is_flagged_as_uncertain(tmp_path, capsys):
+    from signvla.data.adapters import AdapterConfig, convert
+
+    clips = recorded_at(GLOSSES, 1.0) + recorded_at(GLOSSES, 21 / 9, signer=102)
+    write_npy_corpus(tmp_path / "MP_Data", clips)
+    rep = convert("npy", tmp_path / "MP_Data", tmp_path / "ds",
+                  AdapterConfig(vocabulary="all", image_size="estimate"))
+    assert rep["image_size"]["uncertain"] is True
+    assert "disagree on the aspect" in capsys.readouterr().err
+    write_npy_corpus(tmp_path / "One", recorded_at(GLOSSES * 2, 21 / 9))
+    one = convert("npy", tmp_path / "One", tmp_path / "ds1",
+                  AdapterConfig(vocabulary="all", image_size="estimate"))
+    assert one["image_size"]["uncertain"] is False  # one camera

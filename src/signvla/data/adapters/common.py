@@ -247,6 +247,10 @@ def signer_of(ranges: tuple[tuple[str, int, int], ...], number: int) -> str | No
 
 
 IMAGE_SIZE_MODES = ("keep", "estimate")
+#: an estimate whose per-frame interquartile range spans more than this factor is flagged
+#: (one camera, upright palms: 1.2-1.4 on the real sets of docs/datasets.md; WLASL's many
+#: cameras 1.8; a set of mostly sideways palms 2.1)
+UNCERTAIN_SPREAD = 1.75
 
 
 def parse_image_size(text: str) -> str | tuple[int, int]:
@@ -288,7 +292,11 @@ def apply_image_size(out: Path, samples: list[Sample], mode: str) -> dict[str, A
             return rep
         size, note = est.image_size(), f"estimated from the data set's hands: {est.describe()}"
         rep.update(aspect=round(est.aspect, 4), low=round(est.low, 4), high=round(est.high, 4),
-                   hand_frames=est.frames)
+                   hand_frames=est.frames, uncertain=est.high / est.low > UNCERTAIN_SPREAD)
+        if rep["uncertain"]:
+            warn(f"the hands in {out} disagree on the aspect ({est.describe()}): several "
+                 f"cameras, or palms seldom upright; {est.aspect:.2f} is written, give "
+                 f"--image-size WxH if you know the camera")
     else:
         size, note = how, f"given: {how[0]}x{how[1]}"
         rep["aspect"] = round(how[0] / how[1], 4)
