@@ -281,14 +281,11 @@ def cmd_recognize(args: argparse.Namespace) -> dict[str, Any]:
         raise InputError(f"--top must be >= 1, got {args.top}")
     size = None
     if args.image_size is not None:
-        from signvla.data.adapters.common import parse_image_size
+        from signvla.data.adapters.common import frame_size
         from signvla.recognition.predict import is_landmark_input
 
-        try:
-            size = parse_image_size(args.image_size)
-        except ValueError:
-            size = None
-        if not isinstance(size, tuple):
+        size = frame_size(args.image_size)
+        if size is None:
             raise InputError(f"--image-size must be WxH (e.g. 1280x720), got {args.image_size!r}")
         if not is_landmark_input(args.clip):
             raise InputError(f"--image-size applies to landmark files; {args.clip} is read by "

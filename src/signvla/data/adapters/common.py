@@ -253,15 +253,23 @@ IMAGE_SIZE_MODES = ("keep", "estimate")
 UNCERTAIN_SPREAD = 1.75
 
 
+def frame_size(text: str) -> tuple[int, int] | None:
+    """"WxH" (or "W:H") -> (W, H); None when ``text`` is not a positive size."""
+    m = re.fullmatch(r"\s*(\d+)\s*[xX:]\s*(\d+)\s*", str(text))
+    if not m or int(m.group(1)) < 1 or int(m.group(2)) < 1:
+        return None
+    return int(m.group(1)), int(m.group(2))
+
+
 def parse_image_size(text: str) -> str | tuple[int, int]:
     """"keep", "estimate" or "WxH" -> the mode or (W, H); a ValueError naming the choices."""
     if text in IMAGE_SIZE_MODES:
         return text
-    m = re.fullmatch(r"\s*(\d+)\s*[xX:]\s*(\d+)\s*", str(text))
-    if not m or int(m.group(1)) < 1 or int(m.group(2)) < 1:
+    size = frame_size(text)
+    if size is None:
         raise ValueError(f"bad image size {text!r}; choose one of: keep, estimate, or WxH "
                          f"(e.g. 1280x720)")
-    return int(m.group(1)), int(m.group(2))
+    return size
 
 
 def apply_image_size(out: Path, samples: list[Sample], mode: str) -> dict[str, Any]:
@@ -311,7 +319,8 @@ def apply_image_size(out: Path, samples: list[Sample], mode: str) -> dict[str, A
 
 def finish(kind: str, root: Path, out: Path, samples: list[Sample], mapper: GlossMapper,
            config: AdapterConfig, extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Apply splits, write splits.csv, and report."""
+    """Apply splits, give sizeless landmark files a frame size (``config.image_size``), write
+    splits.csv, and report."""
     if not samples:
         raise InputError(f"{kind} at {root}: no clips left after filtering to vocabulary "
                          f"{config.vocabulary!r} ({mapper.report()['dropped_rows_not_in_vocabulary']} "
@@ -328,6 +337,6 @@ def finish(kind: str, root: Path, out: Path, samples: list[Sample], mapper: Glos
 
 
 __all__ = ["AdapterConfig", "GlossMapper", "IMAGE_SIZE_MODES", "LINK_MODES", "SPLIT_MODES", "finish",
-           "apply_image_size", "load_gloss_map", "make_splits", "normalize_gloss",
+           "apply_image_size", "frame_size", "load_gloss_map", "make_splits", "normalize_gloss",
            "parse_image_size", "parse_signer_ranges",
            "place_video", "signer_of"]
