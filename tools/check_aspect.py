@@ -27,11 +27,6 @@ from signvla.landmarks import aspect as A
 from signvla.landmarks.pose_format import read_pose
 
 
-def palm_ratio_at(seq) -> np.ndarray:
-    """Per hand-frame palm width / length at the recording's true aspect."""
-    return A.palm_ratios(A.hand_frames([seq]), seq.aspect)
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("files", nargs="+", help=".pose recordings with their frame size")
@@ -44,12 +39,14 @@ def main(argv: list[str] | None = None) -> int:
         except Exception as exc:  # a probe: name the file and go on
             print(f"skip {f}: {exc}", file=sys.stderr)
             continue
-        if seq.aspect == 1.0 and seq.image_size[0] <= 0:
+        if min(seq.image_size) <= 0:
             print(f"skip {f}: no frame size", file=sys.stderr)
             continue
-        if len(A.hand_frames([seq])):
-            recs[f] = seq
-    ratios = {f: palm_ratio_at(s) for f, s in recs.items()}
+        recs[f] = seq
+    # per hand-frame palm width / length at each recording's true aspect
+    ratios = {f: A.palm_ratios(A.hand_frames([s]), s.aspect) for f, s in recs.items()}
+    ratios = {f: r for f, r in ratios.items() if len(r)}
+    recs = {f: recs[f] for f in ratios}
     rows = []
     for f, seq in recs.items():
         others = [r for g, r in ratios.items() if g != f]

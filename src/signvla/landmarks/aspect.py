@@ -17,9 +17,9 @@ The reference ratio :data:`PALM_RATIO` was measured on real MediaPipe Holistic r
 whose frame size *is* known (the ``.pose`` test recordings of pose-format: 1:1, 4:3 and 16:9;
 docs/landmarks.md gives the numbers): with the ratio taken from the other seven, six of the
 eight recordings are estimated within 10 % of their true aspect and one within 15 %; the one
-with 14 hand-frames is 51 % off. A whole data set pools the frames of many clips and signs. The synthetic
-signer's hand is wider than real hands (ratio 0.90 at its true aspect), so its files, which
-carry their size, are never estimated.
+with 14 hand-frames is 51 % off. A whole data set pools the frames of many clips and signs.
+The synthetic signer's hand is wider than real hands (ratio 0.90 at its true aspect), so its
+files, which carry their size, are never estimated.
 """
 
 from __future__ import annotations
