@@ -4,6 +4,7 @@ the JSON manifest that names the two checkpoints, and its errors."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -32,7 +33,7 @@ def _random(n: int, c: int, rng) -> np.ndarray:
     return p / p.sum(axis=1, keepdims=True)
 
 
-@pytest.mark.parametrize("rule", RULES)
+@pytest.mark.parametrize("rule", [r for r in RULES if r != "mean"])
 def test_every_rule_gives_distributions_and_keeps_the_letters(rule):
     rng = np.random.default_rng(0)
     p, q = _random(64, len(GATE), rng), _random(64, len(EXPERT), rng)
@@ -90,6 +91,25 @@ def test_rank_keeps_the_gates_values_and_orders_them_as_poe_does():
     np.testing.assert_allclose(combine(p, same, gi, ei, g_idle, e_idle, "rank"), p, atol=1e-6)
 
 
+def test_mean_is_the_classwise_average_of_two_models_of_one_vocabulary():
+    """``mean`` averages two live models (an ensemble): the expert's classes may be in another
+    order, its IDLE goes to IDLE; an expert without every gloss of the gate is refused."""
+    from signvla.recognition.mixture import _group_indices
+    from signvla.vocab import Vocabulary
+
+    rng = np.random.default_rng(5)
+    shuffled = Vocabulary("shuffled", tuple(rng.permutation(GATE.glosses)))
+    p, q = _random(16, len(GATE), rng), _random(16, len(GATE), rng)
+    gi, ei, g_idle, e_idle = _group_indices(GATE, shuffled)
+    out = combine(p, q, gi, ei, g_idle, e_idle, "mean")
+    order = [shuffled.glosses.index(g) for g in GATE.glosses]
+    np.testing.assert_allclose(out, 0.5 * (p + q[:, order]), atol=1e-6)
+    np.testing.assert_allclose(combine(p, p[:, np.argsort(order)], gi, ei, g_idle, e_idle, "mean"),
+                               p, atol=1e-6)
+    with pytest.raises(InputError, match="rule 'mean' needs an expert with every gloss"):
+        combine(p, _random(16, len(EXPERT), rng), *_indices(), "mean")
+
+
 def _checkpoint(path, vocab, seed: int):
     from signvla.recognition.checkpoint import save_checkpoint
     from signvla.recognition.models import ModelConfig, build_model
@@ -144,8 +164,23 @@ def test_manifest_loads_with_paths_relative_to_it_and_temperature_sharpens(mixdi
     assert rec.model is rec.gate.model  # the out-of-distribution guard reads the gate's stats
 
 
+def test_mean_manifest_reads_two_live_models_as_their_average(mixdir):
+    from signvla.recognition.predict import load_recognizer
+
+    _checkpoint(mixdir / "gate2.pt", GATE, 7)
+    rec = load_recognizer(_manifest(mixdir / "mean.json", expert="gate2.pt", rule="mean"))
+    a, b = load_recognizer(mixdir / "gate.pt"), load_recognizer(mixdir / "gate2.pt")
+    x = np.random.default_rng(6).normal(size=(3, 32, 544)).astype(np.float32)
+    m = np.ones((3, 32), bool)
+    np.testing.assert_allclose(rec.predict_proba_batch(x, m),
+                               0.5 * (a.predict_proba_batch(x, m) + b.predict_proba_batch(x, m)),
+                               atol=1e-5)
+
+
 @pytest.mark.parametrize("fields,message", [
     ({"format": "other"}, "is not a SignVLA recognizer mixture"),
+    ({"rule": "mean"}, "rule 'mean' averages two models of one vocabulary; the gate's "
+                       "'signs+idle' (60 glosses) and the expert's 'commands+idle' (34) differ"),
     ({"format_version": 7}, "mixture format version 7"),
     ({"rule": "vote"}, "unknown rule 'vote'; choose one of: poe, mass, mass_idle, top, rank"),
     ({"gate": ""}, "'gate' must name a checkpoint"),
@@ -158,7 +193,7 @@ def test_manifest_loads_with_paths_relative_to_it_and_temperature_sharpens(mixdi
 def test_bad_manifests_are_refused_with_the_bad_value(mixdir, fields, message):
     from signvla.recognition.predict import load_recognizer
 
-    with pytest.raises(InputError, match=message.replace("(", r"\(")):
+    with pytest.raises(InputError, match=re.escape(message)):
         load_recognizer(_manifest(mixdir / "bad.json", **fields))
 
 

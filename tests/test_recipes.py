@@ -63,6 +63,9 @@ def test_recipe_help_lists_the_recipes_without_heavy_imports():
     (["signs", "--domain-prior", "nan"], "LiveRecipe.domain_prior must be a number >= 0, got nan"),
     (["commands", "--domain-prior", "1"], "--domain-prior applies to the signs recipe"),
     (["alphabet", "--domain-mask"], "--domain-mask applies to the signs recipe"),
+    (["commands", "--domain-adversarial", "0.3"], "--domain-adversarial applies to the signs"),
+    (["signs", "--domain-adversarial", "-1"],
+     "LiveRecipe.domain_adversarial must be a number >= 0, got -1"),
     (["commands", "--real-hands-p", "0.5"], "--real-hands-p applies to the signs recipe"),
     (["signs", "--real-hands", "x", "--real-hands-p", "0"],
      "LiveRecipe.real_hands_p must be in (0, 1], got 0.0"),
@@ -107,6 +110,8 @@ def test_real_hands_flags_reach_the_recipes():
     live = recipe_from_args(p.parse_args(["signs", "--real-hands", "A", "--real-hands", "B",
                                           "--real-hands-p", "0.3"]))
     assert live.real_hands == ("A", "B") and live.real_hands_p == 0.3
+    adv = recipe_from_args(p.parse_args(["signs", "--domain-adversarial", "0.3"]))
+    assert adv.train_config().domain_adversarial == 0.3
     iso = recipe_from_args(p.parse_args(["commands", "--real-hands", "A"]))
     assert iso.real_hands == ("A",)
     assert recipe_from_args(p.parse_args(["signs"])).real_hands == ()

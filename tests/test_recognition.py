@@ -56,6 +56,8 @@ from signvla.recognition.sequence import check_mask, resample_indices, to_window
 from signvla.recognition.toydata import toy_clip, write_toy_dataset  # noqa: E402
 from signvla.recognition.train import (  # noqa: E402
     TrainConfig,
+    build_domain_critic,
+    critic_targets,
     domain_classes,
     domain_offsets,
     fit,
@@ -590,6 +592,66 @@ def test_domain_prior_removes_a_shortcut_from_a_domain_with_only_some_classes(to
         fit(tr, tr, vocab, get_preset("tiny").with_overrides(domain_prior=1.0), tmp_path / "x.pt")
     with pytest.raises(InputError, match="domain_mask needs the training clips"):
         fit(tr, tr, vocab, get_preset("tiny").with_overrides(domain_mask=True), tmp_path / "x.pt")
+
+
+def test_domain_critic_targets_and_reversed_gradient():
+    """The critic sees only the classes two or more domains hold, with each domain counted
+    alike there; its gradient reaches the model reversed and scaled by lam."""
+    labels = np.array([0, 0, 1, 1, 2, 0, 0, 0, 0, 3])
+    dom = np.array([0, 0, 0, 0, 0, 1, 1, 1, 1, 1])
+    held = domain_classes(labels, dom, 2, 5)
+    shared, w = critic_targets(labels, dom, held)
+    assert shared.tolist() == [True, False, False, False, False]
+    # class 0: 2 clips of domain 0, 4 of domain 1 -> weights 1.5 and 0.75 (mean 1 per clip)
+    np.testing.assert_allclose(w, [1.5, 0.75])
+    with pytest.raises(InputError, match="needs a class that two or more domains hold"):
+        critic_targets(np.array([0, 1]), np.array([0, 1]),
+                       domain_classes(np.array([0, 1]), np.array([0, 1]), 2, 2))
+    critic = build_domain_critic(4, 3, 2)
+    x = torch.randn(5, 4, requires_grad=True)
+    y, d = torch.tensor([0, 1, 2, 0, 1]), torch.tensor([0, 1, 0, 1, 0])
+    grads = []
+    for lam in (1.0, -0.5):  # 1: reversed; -0.5: not reversed, half as large
+        torch.nn.functional.cross_entropy(critic(x, y, lam), d).backward()
+        grads.append(x.grad.clone())
+        x.grad = None
+    torch.testing.assert_close(grads[0], -2.0 * grads[1])
+    assert grads[0].abs().sum() > 0
+
+
+def test_domain_adversarial_trains_resumes_and_stays_out_of_the_checkpoint(toy_sets, tmp_path):
+    vocab, sets = toy_sets
+    tr = sets["train"]
+    sd = np.concatenate(tr.features).std(0) + 1e-6
+    keep = [j for j, lab in enumerate(tr.labels) if lab in (0, 1)]
+    other = with_domain(ClipSet([tr.features[j] + sd for j in keep], tr.labels[keep],
+                                [tr.samples[j] for j in keep]), "other")
+    train = merge_clips([with_domain(tr, "main"), other])
+    cfg = get_preset("tiny").with_overrides(epochs=3, threads=1, domain_adversarial=0.5)
+    assert "domain_adversarial" not in TrainConfig().to_dict()  # off: fingerprints as before
+    assert cfg.to_dict()["domain_adversarial"] == 0.5
+    with pytest.raises(ValueError, match="domain_adversarial must be >= 0, got -1"):
+        TrainConfig(domain_adversarial=-1)
+    fit(train, sets["val"], vocab, cfg, tmp_path / "full.pt")
+    head = read_header(tmp_path / "full.pt")
+    assert head["train_config"]["domain_adversarial"] == 0.5
+    assert all(0.0 <= h["critic_acc"] <= 1.0 for h in head["history"])
+    assert not any("critic" in k for k in _state(tmp_path / "full.pt"))  # training-only
+
+    class Kill(Exception):
+        pass
+
+    def kill(epoch, rec):
+        if epoch == 0:
+            raise Kill
+
+    with pytest.raises(Kill):
+        fit(train, sets["val"], vocab, cfg, tmp_path / "cut.pt", on_epoch_end=kill)
+    assert fit(train, sets["val"], vocab, cfg, tmp_path / "cut.pt").resumed_from_epoch == 1
+    a, b = _state(tmp_path / "full.pt"), _state(tmp_path / "cut.pt")
+    assert all(torch.equal(a[k], b[k]) for k in a)  # the critic resumed too
+    with pytest.raises(InputError, match="domain_adversarial 0.5 needs the training clips"):
+        fit(tr, sets["val"], vocab, cfg, tmp_path / "x.pt")
 
 
 def test_training_rejects_empty_splits(toy_sets, tmp_path):

@@ -22,7 +22,7 @@ from signvla.errors import InputError
 from signvla.recognition.reading import WindowReader
 
 #: how the gate's command mass is split (see :func:`combine`)
-RULES = ("poe", "mass", "mass_idle", "top", "rank")
+RULES = ("poe", "mass", "mass_idle", "top", "rank", "mean")
 DEFAULT_RULE = "mass"  # a manifest without "rule" means this
 
 
@@ -59,13 +59,25 @@ def combine(p: np.ndarray, q: np.ndarray, gi: np.ndarray, ei: np.ndarray,
       order of ``poe``'s (the best-ranked gloss gets the gate's largest value, and so on): every
       window keeps the gate's sorted probabilities, so *when* a command sign wins (against IDLE
       or a letter, and for how many frames) is the gate's alone, and only *which* command is
-      the mixture's.
+      the mixture's;
+    * ``mean``: the two models' probabilities averaged, class by class (an ensemble of two
+      models of one vocabulary, e.g. two live models: the expert must hold every gloss of the
+      gate, checked when the mixture is built). Two independently trained models err on
+      different windows, so their mean reads both domains better than the worse one, and
+      unlike the other rules it changes *when* a sign wins as well as which.
     Rows still sum to 1."""
     if rule not in RULES:
         raise InputError(f"unknown mixture rule {rule!r}; choose one of: {', '.join(RULES)}")
     p = np.asarray(p, np.float64)
     q = np.asarray(q, np.float64)
     out = p.copy()
+    if rule == "mean":
+        if len(gi) + (g_idle is not None) != p.shape[1] or (g_idle is None) != (e_idle is None):
+            raise InputError("rule 'mean' needs an expert with every gloss of the gate")
+        out[:, gi] = 0.5 * (p[:, gi] + q[:, ei])
+        if g_idle is not None:
+            out[:, g_idle] = 0.5 * (p[:, g_idle] + q[:, e_idle])
+        return out.astype(np.float32)
     mass = p[:, gi].sum(axis=1, keepdims=True)
     qe = q[:, ei]
     if rule == "mass_idle" and e_idle is not None and g_idle is not None:
@@ -144,6 +156,10 @@ class MixtureRecognizer(WindowReader):
         self.path = path
         self.meta = dict(meta or {})
         self._idx = _group_indices(gate.vocab, expert.vocab)
+        if rule == "mean" and sorted(gate.vocab.glosses) != sorted(expert.vocab.glosses):
+            raise InputError(f"rule 'mean' averages two models of one vocabulary; the gate's "
+                             f"{gate.vocab.name!r} ({len(gate.vocab)} glosses) and the expert's "
+                             f"{expert.vocab.name!r} ({len(expert.vocab)}) differ")
 
     @property
     def model(self) -> Any:

@@ -151,7 +151,11 @@ def build_model(config: ModelConfig):
                 last = h_n[-1]
             return out, last
 
-        def forward(self, x, mask, return_attention: bool = False):
+        def forward(self, x, mask, return_attention: bool = False,
+                    return_context: bool = False):
+            """Logits; with ``return_attention`` also the weights, with ``return_context`` the
+            pooled vector the head reads (before dropout; what a training-time domain critic
+            sees), each appended in that order."""
             x = self.normalize(x)
             out, last = self.encode(x, mask)
             alpha = None
@@ -163,9 +167,10 @@ def build_model(config: ModelConfig):
             else:
                 ctx = last
             logits = self.head(self.drop(ctx))
-            if return_attention:
-                return logits, alpha
-            return logits
+            if not (return_attention or return_context):
+                return logits
+            return (logits, *((alpha,) if return_attention else ()),
+                    *((ctx,) if return_context else ()))
 
     return Recognizer(config)
 

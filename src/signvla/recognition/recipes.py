@@ -100,6 +100,9 @@ class EmbeddedRecipe:
     #   shipped checkpoint's, SYNTH_NOISE[name])
     seeds: tuple[int, ...] | None = None  # training seeds; the best validation top-1 is kept
     #   (None: the shipped checkpoint's, TRAIN_SEEDS[name])
+    domain_adversarial: float = 0.0  # TrainConfig.domain_adversarial: weight of a domain
+    #   critic whose reversed gradient makes each class look alike from the synthetic, rendered
+    #   and real windows; 0 = off
     real_hands: tuple[str, ...] = ()  # converted real data sets (train splits) whose hands
     #   sign a second copy of the synthetic data set (signvla synth --real-hands); (): none
 
@@ -343,6 +346,9 @@ class LiveRecipe:
     #   "looks like a camera" is not learnt as evidence for those classes; 0 = off
     domain_mask: bool = False  # TrainConfig.domain_mask: a real window's softmax runs over only
     #   the classes real clips hold, so real hands are never taught "not BOOK"
+    domain_adversarial: float = 0.0  # TrainConfig.domain_adversarial: weight of a domain
+    #   critic whose reversed gradient makes each class look alike from the synthetic, rendered
+    #   and real windows; 0 = off
     real_hands: tuple[str, ...] = ()  # converted real data sets (train splits) whose hands
     #   replace the fingers of a real_hands_p share of the landmark-only training streams
     #   (signvla.data.synth.realhands), so real-looking hands sign every class; (): none
@@ -365,6 +371,9 @@ class LiveRecipe:
         if not (self.domain_prior >= 0 and math.isfinite(self.domain_prior)):
             raise InputError(f"LiveRecipe.domain_prior must be a number >= 0, got "
                              f"{self.domain_prior}")
+        if not (self.domain_adversarial >= 0 and math.isfinite(self.domain_adversarial)):
+            raise InputError(f"LiveRecipe.domain_adversarial must be a number >= 0, got "
+                             f"{self.domain_adversarial}")
         if not 0.0 <= self.scale_max < 1.0:
             raise InputError(f"LiveRecipe.scale_max must be in [0, 1), got {self.scale_max}")
         if self.shift_max < 0:
@@ -393,7 +402,8 @@ class LiveRecipe:
                             scale_max=self.scale_max, shift_max=self.shift_max)
         return TrainConfig(hidden=self.hidden, epochs=self.epochs, patience=4, augment=aug,
                            seed=self.seed, lr=self.lr, threads=self.threads,
-                           domain_prior=self.domain_prior, domain_mask=self.domain_mask)
+                           domain_prior=self.domain_prior, domain_mask=self.domain_mask,
+                           domain_adversarial=self.domain_adversarial)
 
     def data_id(self, n_mp_dirs: int) -> str:
         """The training data's identity (a resume must match it). "-mpval0": the id format of
@@ -578,6 +588,10 @@ def add_recipe_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--domain-mask", action="store_true", default=None,
                    help="each real window's softmax over only the classes the real clips hold "
                         "(TrainConfig.domain_mask; default off)")
+    g.add_argument("--domain-adversarial", type=float, metavar="W",
+                   help="weight of a class-conditional domain critic whose reversed gradient "
+                        "makes each class look alike from synthetic, rendered and real windows "
+                        "(TrainConfig.domain_adversarial; default 0 = off)")
     g.add_argument("--real-hands-p", type=float, metavar="P",
                    help="with --real-hands: the share of landmark-only training streams that "
                         "get real fingers (default 0.5)")
@@ -602,11 +616,13 @@ def recipe_from_args(args: argparse.Namespace) -> EmbeddedRecipe | LiveRecipe:
         live = LiveRecipe()
         live = live.smoke() if args.smoke else live
         over = {**common, "lr": args.lr, "init": args.init, "domain_prior": args.domain_prior,
-                "domain_mask": args.domain_mask, "real_hands_p": args.real_hands_p}
+                "domain_mask": args.domain_mask, "real_hands_p": args.real_hands_p,
+                "domain_adversarial": args.domain_adversarial}
         return replace(live, **{k: v for k, v in over.items() if v is not None})
     wrong = [f for f, v in (("--init", args.init), ("--lr", args.lr),
                             ("--domain-prior", args.domain_prior),
                             ("--domain-mask", args.domain_mask),
+                            ("--domain-adversarial", args.domain_adversarial),
                             ("--real-hands-p", args.real_hands_p)) if v is not None]
     if wrong:
         raise InputError(f"{wrong[0]} applies to the signs recipe, not {name!r}")

@@ -75,6 +75,12 @@ class TrainConfig:
     #   signs (real letters, YES, NO; no real BOOK) cannot teach "looks like that domain" as
     #   evidence against the signs it lacks; unlike domain_prior, the classes it holds keep
     #   their plain logits. Validation and inference use the full softmax. False = off
+    domain_adversarial: float = 0.0  # weight of a class-conditional domain critic (training
+    #   only, never saved with the model) that tells a window's domain (ClipSet.domains) from
+    #   the model's pooled vector and its label, on the classes two or more domains hold; its
+    #   gradient reaches the model reversed (Ganin & Lempitsky 2015), ramped up over training,
+    #   so a class looks the same to the model from every domain and "looks like a real
+    #   camera" stops being evidence for the classes real recordings hold. 0 = off
 
     def __post_init__(self) -> None:
         if self.model not in MODEL_KINDS:
@@ -100,6 +106,9 @@ class TrainConfig:
             object.__setattr__(self, "augment", AugmentConfig(**self.augment))
         if not (self.domain_prior >= 0 and math.isfinite(self.domain_prior)):
             raise ValueError(f"TrainConfig.domain_prior must be >= 0, got {self.domain_prior}")
+        if not (self.domain_adversarial >= 0 and math.isfinite(self.domain_adversarial)):
+            raise ValueError(f"TrainConfig.domain_adversarial must be >= 0, got "
+                             f"{self.domain_adversarial}")
 
     def model_config(self, num_classes: int, input_dim: int = 544) -> ModelConfig:
         return ModelConfig(kind=self.model, input_dim=input_dim, num_classes=num_classes,
@@ -110,7 +119,7 @@ class TrainConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["augment"] = self.augment.to_dict()
-        for name in ("domain_prior", "domain_mask"):  # off: the dict (and every run's
+        for name in ("domain_prior", "domain_mask", "domain_adversarial"):  # off: the dict (and every run's
             if not d[name]:  # fingerprint) as before the option existed
                 del d[name]
         return d
@@ -241,6 +250,61 @@ def masked_cross_entropy(logits, y, held, weight=None, label_smoothing: float = 
     return ((1.0 - label_smoothing) * nll + label_smoothing * smooth).sum() / wy.sum()
 
 
+def critic_targets(labels: np.ndarray, dom_index: np.ndarray,
+                   held: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(shared (C,) bool, domain weights (n_domains,) float32)`` for the domain critic: the
+    classes two or more domains hold (only there can a class look the same from every domain;
+    elsewhere the domain is told by the label alone), and weights that make each domain count
+    alike among those classes' clips (real clips are a few percent of the live set)."""
+    shared = held.sum(0) >= 2
+    if not shared.any():
+        raise InputError("domain_adversarial needs a class that two or more domains hold "
+                         "(each domain's classes: " + "; ".join(
+                             f"{int(h.sum())}" for h in held) + ")")
+    counts = np.bincount(dom_index[shared[labels]], minlength=held.shape[0]).astype(np.float64)
+    w = np.zeros_like(counts)
+    w[counts > 0] = counts.sum() / ((counts > 0).sum() * counts[counts > 0])
+    return shared, w.astype(np.float32)
+
+
+def _ramp(progress: float) -> float:
+    """Ganin & Lempitsky's schedule of the reversed gradient: 0 at the start, when the pooled
+    vector means nothing yet, rising to 1."""
+    return 2.0 / (1.0 + math.exp(-10.0 * progress)) - 1.0
+
+
+def build_domain_critic(in_dim: int, num_classes: int, n_domains: int, hidden: int = 64):
+    """The critic (a ``torch.nn.Module``): pooled vector (its gradient reversed and scaled by
+    ``lam`` on the way back) and one-hot label in, domain logits out. Conditioning on the label
+    asks only that each class look alike across domains, not that the domains' class mixes
+    match (they cannot: real recordings exist of only some signs)."""
+    torch = require("torch", purpose="training the recognizer")
+    nn = torch.nn
+
+    class Reverse(torch.autograd.Function):
+        @staticmethod
+        def forward(ctx, x, lam):
+            ctx.lam = lam
+            return x.view_as(x)
+
+        @staticmethod
+        def backward(ctx, g):
+            return -ctx.lam * g, None
+
+    class DomainCritic(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.num_classes = num_classes
+            self.net = nn.Sequential(nn.Linear(in_dim + num_classes, hidden), nn.ReLU(),
+                                     nn.Linear(hidden, n_domains))
+
+        def forward(self, pooled, y, lam: float):
+            onehot = nn.functional.one_hot(y, self.num_classes).to(pooled.dtype)
+            return self.net(torch.cat([Reverse.apply(pooled, lam), onehot], dim=1))
+
+    return DomainCritic()
+
+
 def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, out: str | Path,
         data_id: str = "", meta: dict | None = None, resume: bool = True,
         on_epoch_end: Callable[[int, dict], None] | None = None,
@@ -265,11 +329,12 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
         torch.set_num_threads(config.threads)
     if init is not None:
         data_id = f"{data_id}|init={Path(init).resolve()}"
-    offsets = dom_index = present = None
-    if config.domain_prior or config.domain_mask:
+    offsets = dom_index = present = held = None
+    if config.domain_prior or config.domain_mask or config.domain_adversarial:
         if len(train.domains) != len(train) or len(set(train.domains)) < 2:
             what = (f"domain_prior {config.domain_prior}" if config.domain_prior
-                    else "domain_mask")
+                    else "domain_mask" if config.domain_mask
+                    else f"domain_adversarial {config.domain_adversarial}")
             raise InputError(f"{what} needs the training clips "
                              f"marked with at least two domains (ClipSet.domains; got "
                              f"{sorted(set(train.domains)) or 'none'})")
@@ -280,8 +345,8 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
         if config.domain_prior:
             offsets = torch.from_numpy(offs)
             info(f"per-domain logit adjustment, tau {config.domain_prior}: {mix} clips")
+        held = domain_classes(train.labels, dom_index, len(dom_names), len(vocab))
         if config.domain_mask:
-            held = domain_classes(train.labels, dom_index, len(dom_names), len(vocab))
             present = torch.from_numpy(held)
             info("per-domain softmax over the classes each domain holds: " + ", ".join(
                 f"{n} {int(h.sum())} of {len(vocab)}" for n, h in zip(dom_names, held,
@@ -320,6 +385,14 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
         model.load_state_dict(base.model.state_dict())
         info(f"fine-tuning from {init} (its weights and input normalisation)")
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    critic = shared = dom_weight = None
+    if config.domain_adversarial:
+        shared_np, dw = critic_targets(train.labels, dom_index, held)
+        shared, dom_weight = torch.from_numpy(shared_np), torch.from_numpy(dw)
+        critic = build_domain_critic(model_cfg.out_dim, c, held.shape[0])
+        opt.add_param_group({"params": list(critic.parameters())})
+        info(f"domain critic, weight {config.domain_adversarial}, on the "
+             f"{int(shared_np.sum())} classes two or more domains hold")
     weight = torch.from_numpy(class_weights(train.labels, c)) if config.class_weighted else None
     loss_fn = torch.nn.CrossEntropyLoss(weight=weight, label_smoothing=config.label_smoothing)
     val_loss_fn = torch.nn.CrossEntropyLoss()
@@ -338,6 +411,8 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
                 raise InputError(f"{rpath} belongs to a different run (other config, vocabulary "
                                  f"or data); delete it or pass --restart to start over")
             model.load_state_dict(r["model"])
+            if critic is not None:
+                critic.load_state_dict(r["critic"])
             opt.load_state_dict(r["optimizer"])
             best_state = r["best_state"]
             state = json.loads(r["state"])
@@ -365,6 +440,7 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
         model.train()
         perm = rng.permutation(n)
         tot_loss, tot_ok, seen = 0.0, 0, 0
+        crit_ok = crit_seen = 0
         bar = progress_bar(nb, desc=f"epoch {epoch + 1}/{config.epochs}")
         for b in range(nb):
             idx = perm[b * config.batch_size:(b + 1) * config.batch_size]
@@ -376,7 +452,10 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
             xb = torch.from_numpy(np.stack([p[0] for p in pairs]))
             mb = torch.from_numpy(np.stack([p[1] for p in pairs]))
             yb = torch.from_numpy(train.labels[idx])
-            logits = model(xb, mb)
+            if critic is not None:
+                logits, pooled = model(xb, mb, return_context=True)
+            else:
+                logits = model(xb, mb)
             if offsets is not None:
                 logits = logits + offsets[torch.from_numpy(dom_index[idx])]
             if present is not None:
@@ -385,8 +464,18 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
                 logits = logits.masked_fill(~held, -1e4)
             else:
                 loss = loss_fn(logits, yb)
+            total = loss
+            if critic is not None:
+                on = shared[yb]
+                if bool(on.any()):
+                    lam = config.domain_adversarial * _ramp((epoch * nb + b) / (config.epochs * nb))
+                    dy = torch.from_numpy(dom_index[idx])[on]
+                    dlog = critic(pooled[on], yb[on], lam)
+                    total = loss + torch.nn.functional.cross_entropy(dlog, dy, weight=dom_weight)
+                    crit_ok += int((dlog.argmax(1) == dy).sum())
+                    crit_seen += int(on.sum())
             opt.zero_grad(set_to_none=True)
-            loss.backward()
+            total.backward()
             if config.grad_clip > 0:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
             opt.step()
@@ -406,6 +495,8 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
         rec = {"epoch": epoch, "lr": lr, "loss": tot_loss / seen, "acc": tot_ok / seen,
                "val_loss": vloss, "val_top1": v1, "val_top5": v5,
                "seconds": time.perf_counter() - t0}
+        if critic is not None:
+            rec["critic_acc"] = crit_ok / max(crit_seen, 1)
         history.append(rec)
         improved = v1 > best["val_top1"] or (v1 == best["val_top1"] and vloss < best["val_loss"])
         if improved:
@@ -418,11 +509,14 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
             bad_epochs += 1
         info(f"epoch {epoch + 1:3d}/{config.epochs}  loss {rec['loss']:.4f}  acc {rec['acc']:.4f}"
              f"  val_loss {vloss:.4f}  val_top1 {v1:.4f}  val_top5 {v5:.4f}"
-             f"{'  *' if improved else ''}  ({rec['seconds']:.1f}s)")
+             + (f"  critic_acc {rec['critic_acc']:.3f}" if critic is not None else "")
+             + f"{'  *' if improved else ''}  ({rec['seconds']:.1f}s)")
         state = {"epoch": epoch, "history": history, "bad_epochs": bad_epochs, "best": best}
         atomic_torch_save({"format": RESUME_FORMAT, "fingerprint": fp,
                            "model": model.state_dict(), "optimizer": opt.state_dict(),
-                           "best_state": best_state, "state": json.dumps(state)}, rpath)
+                           "best_state": best_state, "state": json.dumps(state),
+                           **({"critic": critic.state_dict()} if critic is not None else {})},
+                          rpath)
         if on_epoch_end is not None:
             on_epoch_end(epoch, rec)
     else:
