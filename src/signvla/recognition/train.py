@@ -80,7 +80,8 @@ class TrainConfig:
     #   the model's pooled vector and its label, on the classes two or more domains hold; its
     #   gradient reaches the model reversed (Ganin & Lempitsky 2015), ramped up over training,
     #   so a class looks the same to the model from every domain and "looks like a real
-    #   camera" stops being evidence for the classes real recordings hold. 0 = off
+    #   camera" stops being evidence for the classes real recordings hold (on the live
+    #   model it did not: docs/training.md). 0 = off
 
     def __post_init__(self) -> None:
         if self.model not in MODEL_KINDS:
@@ -258,9 +259,8 @@ def critic_targets(labels: np.ndarray, dom_index: np.ndarray,
     alike among those classes' clips (real clips are a few percent of the live set)."""
     shared = held.sum(0) >= 2
     if not shared.any():
-        raise InputError("domain_adversarial needs a class that two or more domains hold "
-                         "(each domain's classes: " + "; ".join(
-                             f"{int(h.sum())}" for h in held) + ")")
+        raise InputError("domain_adversarial needs a class that two or more domains hold; "
+                         "no class of the training clips is in more than one domain")
     counts = np.bincount(dom_index[shared[labels]], minlength=held.shape[0]).astype(np.float64)
     w = np.zeros_like(counts)
     w[counts > 0] = counts.sum() / ((counts > 0).sum() * counts[counts > 0])
