@@ -167,10 +167,12 @@ def build_model(config: ModelConfig):
             else:
                 ctx = last
             logits = self.head(self.drop(ctx))
-            if not (return_attention or return_context):
-                return logits
-            return (logits, *((alpha,) if return_attention else ()),
-                    *((ctx,) if return_context else ()))
+            out = [logits]
+            if return_attention:
+                out.append(alpha)
+            if return_context:
+                out.append(ctx)
+            return out[0] if len(out) == 1 else tuple(out)
 
     return Recognizer(config)
 
