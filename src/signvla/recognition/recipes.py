@@ -100,9 +100,6 @@ class EmbeddedRecipe:
     #   shipped checkpoint's, SYNTH_NOISE[name])
     seeds: tuple[int, ...] | None = None  # training seeds; the best validation top-1 is kept
     #   (None: the shipped checkpoint's, TRAIN_SEEDS[name])
-    domain_adversarial: float = 0.0  # TrainConfig.domain_adversarial: weight of a domain
-    #   critic whose reversed gradient makes each class look alike from the synthetic, rendered
-    #   and real windows; 0 = off
     real_hands: tuple[str, ...] = ()  # converted real data sets (train splits) whose hands
     #   sign a second copy of the synthetic data set (signvla synth --real-hands); (): none
 
