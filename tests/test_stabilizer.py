@@ -307,8 +307,29 @@ def test_repeat_gap_blocks_the_same_gloss_but_not_others():
     got = [(e.gloss, e.frame) for e in (base.push(p) for p in stream) if e]
     assert got == [("CUP", 2), ("CUP", 15), ("BOX", 27)]
     live = BufferStabilizer(glosses, get_preset("live"))
-    assert get_preset("live").repeat_gap == 24
+    assert get_preset("live").repeat_gap == 40
     got = [(e.gloss, e.frame) for e in (live.push(p) for p in stream) if e]
     assert got == [("CUP", 2), ("BOX", 27)]
     with pytest.raises(ValueError, match="repeat_gap"):
         StabilizerConfig(repeat_gap=-1)
+
+@pytest.mark.parametrize("gap", [0, 1, 8, 24, 40])
+def test_repeat_gap_boundary_is_exact(gap):
+    """The same gloss, re-armed by an IDLE frame, commits again on the first frame more than
+    ``repeat_gap`` steps after its last commit, and not one frame earlier; a run that is still
+    going when the gap ends commits right then (runs count through the gap, as through the
+    cooldown)."""
+    import numpy as np
+
+    from signvla.stream.stabilizer import BufferStabilizer, StabilizerConfig
+
+    glosses = ("CUP", "IDLE")
+    cup, idle = np.array([0.9, 0.1]), np.array([0.1, 0.9])
+    cfg = StabilizerConfig(repeat_gap=gap)
+    for back in range(4, gap + 12):  # CUP x3 (commits at 2), IDLE, CUP again from frame `back`
+        stream = [cup] * 3 + [idle] * (back - 3) + [cup] * 3
+        st = BufferStabilizer(glosses, cfg)
+        got = [e.frame for e in (st.push(p) for p in stream) if e]
+        second = back + 2  # the run of 3 ends here
+        earliest = 2 + max(gap, cfg.cooldown) + 1
+        assert got == ([2, second] if second >= earliest else [2]), (back, got)

@@ -182,15 +182,21 @@ def test_score_real_streams_commits_synthetic_isolated_clips(tmp_path):
     assert r.returncode == 0, r.stderr
     out = tmp_path / "rs.json"
     r = subprocess.run([sys.executable, str(REPO / "tools" / "score_real_streams.py"), "--data",
-                        str(data), "--checkpoint", "signs", "--json", str(out)],
+                        str(data), "--checkpoint", "signs", "--concat", "6", "--json", str(out)],
                        capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     [res] = json.loads(out.read_text())
     per = res["sets"][str(data)]
     assert len(per) == 33 and sum(v["clips"] for v in per.values()) == 99
-    assert all(v["only"] <= v["committed"] <= v["clips"] for v in per.values())
+    assert all(v["only"] <= v["committed"] <= v["clips"] and v["wrong"] <= v["clips"]
+               for v in per.values())
     assert sum(v["committed"] for v in per.values()) >= 90, per
     assert f"signs on {data}: committed" in r.stdout
+    # six streams of 3-5 clean clips one after another: read nearly as well as one at a time
+    cat = res["concatenated"][str(data)]
+    assert cat["streams"] == 6 and 18 <= cat["glosses"] <= 30
+    assert cat["gloss_error"] == cat["errors"] / cat["glosses"] <= 0.25, cat
+    assert "6 concatenated streams: gloss error" in r.stdout
     # the left-handed reading of these right-handed signers: the same clips, fewer committed
     r = subprocess.run([sys.executable, str(REPO / "tools" / "score_real_streams.py"), "--data",
                         str(data), "--checkpoint", "signs", "--left-handed", "--json", str(out)],

@@ -5,7 +5,14 @@ live buffer) the demo and the web app use. Is the clip's sign committed, and is 
 commit?
 
     .venv/bin/python tools/score_real_streams.py --data runs/data/asl4 --data runs/data/claira \\
-        --checkpoint signs [--checkpoint other.pt ...] [--json FILE]
+        --checkpoint signs [--checkpoint other.pt ...] [--split val] [--concat 40] [--json FILE]
+
+With ``--concat N`` each set also gives N *concatenated* streams: 3-5 of its clips of one split
+in a row (0-10 hand-less frames between them, seeded), scored by gloss error (edit distance of
+the commits to the clips' glosses / their number). Real continuous signing from these signers
+does not exist here; their isolated clips one after another are the nearest thing, and they
+show what one clip at a time cannot: a held sign committed twice, a sign swallowed by the
+next (docs/streaming.md, "The live preset's repeat gap").
 
 Why: ``signvla evaluate`` scores a clip by the argmax of one window; what a real user gets
 from the live model is a commit, which needs the sign's probability above the buffer's
@@ -27,48 +34,89 @@ import sys
 
 def padded(seq, pad: int):
     """The clip with ``pad`` hand-less frames before and after it."""
+    return joined([seq], [], pad)
+
+
+def joined(seqs, gaps, pad: int):
+    """Clips one after another, ``gaps[i]`` hand-less frames after clip i, ``pad`` before the
+    first and after the last (the first clip's frame rate and size)."""
     import numpy as np
 
     from signvla.landmarks.sequence import LandmarkSequence
 
-    n = len(seq)
-    lm = np.zeros((n + 2 * pad, 2, 21, 3), np.float32)
-    lm[pad:pad + n] = seq.landmarks
-    present = np.zeros((n + 2 * pad, 2), bool)
-    present[pad:pad + n] = seq.present
-    score = np.zeros((n + 2 * pad, 2), np.float32)
-    if seq.score is not None:
-        score[pad:pad + n] = seq.score
-    return LandmarkSequence(landmarks=lm, present=present, score=score, fps=seq.fps,
-                            image_size=seq.image_size, source=seq.source)
+    lm, present, score = [], [], []
+
+    def blank(n):
+        lm.append(np.zeros((n, 2, 21, 3), np.float32))
+        present.append(np.zeros((n, 2), bool))
+        score.append(np.zeros((n, 2), np.float32))
+
+    blank(pad)
+    for i, seq in enumerate(seqs):
+        lm.append(seq.landmarks.astype(np.float32))
+        present.append(seq.present.astype(bool))
+        score.append(seq.score.astype(np.float32) if seq.score is not None
+                     else seq.present.astype(np.float32))
+        if i < len(seqs) - 1:
+            blank(int(gaps[i]))
+    blank(pad)
+    return LandmarkSequence(landmarks=np.concatenate(lm), present=np.concatenate(present),
+                            score=np.concatenate(score), fps=seqs[0].fps,
+                            image_size=seqs[0].image_size, source="concatenated clips")
 
 
-def score(data: list[str], checkpoint: str, pad: int, left_handed: bool = False) -> dict:
+def score(data: list[str], checkpoint: str, pad: int, left_handed: bool = False,
+          split: str | None = None, concat: int = 0, seed: int = 0,
+          repeat_gap: int | None = None) -> dict:
+    import random
+
     from signvla.data.dataset import SignDataset
     from signvla.language.session import ControlSession
+    from signvla.language.spelling import edit_distance
     from signvla.recognition.predict import load_recognizer
     from signvla.stream.live import SignPipeline
     from signvla.stream.stabilizer import get_preset
+    from signvla.vocab import IDLE
 
     rec = load_recognizer(checkpoint, threads=1, left_handed=left_handed)
-    sets = {}
+    buffer = (get_preset("live") if repeat_gap is None
+              else get_preset("live", repeat_gap=repeat_gap))
+
+    def commits(seq):
+        pipe = SignPipeline(None, rec, buffer, ControlSession("object"),
+                            aspect=seq.aspect)
+        pipe.process_sequence(seq)
+        return [c.gloss for c in pipe.commits]
+
+    sets, cats = {}, {}
     for d in data:
         ds = SignDataset.open(d)
+        samples = [s for s in ds.samples
+                   if s.gloss in rec.vocab.glosses and (split is None or s.split == split)]
         per: dict[str, dict[str, int]] = {}
-        for s in ds.samples:
-            if s.gloss not in rec.vocab.glosses:
-                continue
-            seq = padded(ds.load(s), pad)
-            pipe = SignPipeline(None, rec, get_preset("live"), ControlSession("object"),
-                                aspect=seq.aspect)
-            pipe.process_sequence(seq)
-            got = [c.gloss for c in pipe.commits]
-            row = per.setdefault(s.gloss, {"clips": 0, "committed": 0, "only": 0})
+        for s in samples:
+            got = commits(padded(ds.load(s), pad))
+            row = per.setdefault(s.gloss, {"clips": 0, "committed": 0, "only": 0, "wrong": 0})
             row["clips"] += 1
             row["committed"] += s.gloss in got
-            row["only"] += got == [s.gloss]
+            row["only"] += got == ([] if s.gloss == IDLE else [s.gloss])
+            row["wrong"] += any(g != s.gloss for g in got)
         sets[d] = per
-    return {"checkpoint": checkpoint, "sets": sets}
+        signs = [s for s in samples if s.gloss != IDLE]
+        if concat and signs:
+            rng = random.Random(seed)
+            err = n = exact = 0
+            for _ in range(concat):
+                pick = rng.sample(signs, min(len(signs), rng.randint(3, 5)))
+                gaps = [rng.randint(0, 10) for _ in pick]
+                want = [s.gloss for s in pick]
+                got = commits(joined([ds.load(s) for s in pick], gaps, pad))
+                e = edit_distance(want, got, limit=len(want) + len(got) + 1)
+                err, n, exact = err + e, n + len(want), exact + (e == 0)
+            cats[d] = {"streams": concat, "glosses": n, "errors": err, "exact": exact,
+                       "gloss_error": err / n}
+    return {"checkpoint": checkpoint, "split": split, "repeat_gap": buffer.repeat_gap,
+            "sets": sets, "concatenated": cats}
 
 
 def main() -> int:
@@ -80,10 +128,22 @@ def main() -> int:
                     help="hand-less frames before and after each clip (default %(default)s)")
     ap.add_argument("--left-handed", action="store_true",
                     help="read the signers as left-handed (signvla.recognition.handedness)")
+    ap.add_argument("--split", choices=("train", "val", "test"),
+                    help="only the clips of this split (default: every clip)")
+    ap.add_argument("--concat", type=int, default=0, metavar="N",
+                    help="also score N streams per set of 3-5 clips in a row (default 0: none)")
+    ap.add_argument("--seed", type=int, default=0, help="which clips --concat joins")
+    ap.add_argument("--repeat-gap", type=int, metavar="STEPS",
+                    help="the live buffer's repeat_gap for this run (default: the live "
+                         "preset's), to compare buffers on the same clips")
     ap.add_argument("--json", metavar="FILE", help="also write the scores here")
     args = ap.parse_args()
     if args.pad < 0:
         ap.error(f"--pad must be >= 0, got {args.pad}")
+    if args.concat < 0:
+        ap.error(f"--concat must be >= 0, got {args.concat}")
+    if args.repeat_gap is not None and args.repeat_gap < 0:
+        ap.error(f"--repeat-gap must be >= 0, got {args.repeat_gap}")
     from pathlib import Path
 
     missing = [d for d in args.data if not (Path(d) / "splits.csv").is_file()]
@@ -92,13 +152,21 @@ def main() -> int:
                  f"or bring the real sets in with scripts/real_data.sh)")
     results = []
     for ck in args.checkpoint:
-        res = score(args.data, ck, args.pad, args.left_handed)
+        res = score(args.data, ck, args.pad, args.left_handed, args.split, args.concat,
+                    args.seed, args.repeat_gap)
         results.append(res)
         for d, per in res["sets"].items():
             cells = ", ".join(f"{g} {r['committed']}/{r['clips']}" for g, r in sorted(per.items()))
             n = sum(r["clips"] for r in per.values())
             hit = sum(r["committed"] for r in per.values())
-            print(f"{ck} on {d}: committed {hit}/{n} ({cells})", flush=True)
+            wrong = sum(r["wrong"] for r in per.values())
+            print(f"{ck} on {d}: committed {hit}/{n}, a wrong commit in {wrong} ({cells})",
+                  flush=True)
+            cat = res["concatenated"].get(d)
+            if cat:
+                print(f"{ck} on {d}, {cat['streams']} concatenated streams: gloss error "
+                      f"{100 * cat['gloss_error']:.1f} % ({cat['errors']} of {cat['glosses']}), "
+                      f"{cat['exact']} exact", flush=True)
     if args.json:
         from signvla.files import atomic_write_text
 

@@ -106,10 +106,14 @@ PRESETS: dict[str, StabilizerConfig] = {
     # Noisy models or cameras: longer runs, smoothed votes, higher threshold.
     "strict": StabilizerConfig(window=8, consecutive=5, cooldown=12, threshold=0.7,
                                smoothing="mean"),
-    # The paper's buffer for live use: the same gloss cannot commit twice within 0.8 s
-    # (30 fps), which removes the double commits a model's confidence dip inside one sign
-    # causes; a real repetition (MILK MILK) needs a clear pause.
-    "live": StabilizerConfig(repeat_gap=24),
+    # The paper's buffer for live use: the same gloss cannot commit twice within 40 model
+    # steps (1.33 s at 30 fps). A sign stays in the recognizer's 32-frame window for about
+    # that long after it is first read, so a held letter or a confidence dip inside one sign
+    # would otherwise commit twice; a real repetition (MILK MILK) needs a clear pause.
+    # Chosen on validation streams (docs/streaming.md, "The live preset's repeat gap"):
+    # 24 -> 40 halves the gloss error of the landmark validation streams (10.4 -> 4.9 %) and
+    # cuts real letters' duplicates (concatenated real validation clips 14.2 -> 12.2 %).
+    "live": StabilizerConfig(repeat_gap=40),
 }
 
 
