@@ -196,7 +196,19 @@ def test_score_real_streams_commits_synthetic_isolated_clips(tmp_path):
     cat = res["concatenated"][str(data)]
     assert cat["streams"] == 6 and 18 <= cat["glosses"] <= 30
     assert cat["gloss_error"] == cat["errors"] / cat["glosses"] <= 0.25, cat
-    assert "6 concatenated streams: gloss error" in r.stdout
+    assert "6 concatenated streams: gloss error" in r.stdout and res["repeat_gap"] == 40
+    # one split only, another buffer gap: the split's clips, and the gap the run used
+    import csv
+
+    with open(data / "splits.csv", newline="") as f:
+        n_test = sum(row["split"] == "test" for row in csv.DictReader(f))
+    r = subprocess.run([sys.executable, str(REPO / "tools" / "score_real_streams.py"), "--data",
+                        str(data), "--checkpoint", "signs", "--split", "test", "--repeat-gap", "0",
+                        "--json", str(out)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    [one] = json.loads(out.read_text())
+    assert one["split"] == "test" and one["repeat_gap"] == 0 and one["concatenated"] == {}
+    assert 0 < sum(v["clips"] for v in one["sets"][str(data)].values()) == n_test < 99
     # the left-handed reading of these right-handed signers: the same clips, fewer committed
     r = subprocess.run([sys.executable, str(REPO / "tools" / "score_real_streams.py"), "--data",
                         str(data), "--checkpoint", "signs", "--left-handed", "--json", str(out)],
@@ -209,6 +221,13 @@ def test_score_real_streams_commits_synthetic_isolated_clips(tmp_path):
                         str(tmp_path / "none"), "--checkpoint", "signs"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "no splits.csv there" in r.stderr
+    for bad, said in ((["--concat", "-1"], "--concat must be >= 0, got -1"),
+                      (["--repeat-gap", "-2"], "--repeat-gap must be >= 0, got -2"),
+                      (["--split", "dev"], "invalid choice: 'dev'")):
+        r = subprocess.run([sys.executable, str(REPO / "tools" / "score_real_streams.py"),
+                            "--data", str(data), "--checkpoint", "signs", *bad],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and said in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
 def test_check_aspect_finds_known_frame_sizes_of_pose_files(tmp_path):
