@@ -111,6 +111,33 @@ def test_shipped_alphabet_model_on_a_second_real_fingerspelling_signer(tmp_path,
     assert r["top1"] >= 80, r["top_confusions"][:5]
 
 
+@pytest.mark.slow
+def test_live_pipeline_reads_a_real_fingerspellers_letters_in_a_row(tmp_path):
+    """What a real signer gets from the live pipeline (sliding window, live buffer): Detectron's
+    author's 780 letter takes (never in any training set) played one at a time and 40 streams of
+    3-5 takes in a row (tools/score_real_streams.py). Measured 2026-12-24 with the live preset's
+    repeat gap of 40: 384 of 780 committed, gloss error 49.4 % in a row (with the gap of 24 it
+    replaced: the same 384 and 54.8 %, a held letter committed twice); docs/streaming.md."""
+    import json
+    import subprocess
+    import sys
+
+    pytest.importorskip("torch", reason="the recognizer needs torch (extra 'torch')")
+    root = need("detectron") / "data"
+    convert("npy", root, tmp_path / "ds", AdapterConfig(vocabulary="alphabet"))
+    out = tmp_path / "streams.json"
+    r = subprocess.run([sys.executable, str(Path(__file__).resolve().parents[1] / "tools" /
+                                            "score_real_streams.py"),
+                        "--data", str(tmp_path / "ds"), "--checkpoint", "signs", "--concat", "40",
+                        "--json", str(out)], capture_output=True, text=True, timeout=1200)
+    assert r.returncode == 0, r.stderr
+    [res] = json.loads(out.read_text())
+    per = res["sets"][str(tmp_path / "ds")]
+    assert sum(v["clips"] for v in per.values()) == 780
+    assert sum(v["committed"] for v in per.values()) >= 360, per
+    assert res["concatenated"][str(tmp_path / "ds")]["gloss_error"] <= 0.52, res["concatenated"]
+
+
 def test_gislr_repo_with_its_csv(tmp_path):
     root = need("gislr")
     rep = convert("gislr", root / "asl_dataset_new" / "kaggle" / "new_asl_signs",
