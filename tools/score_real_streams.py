@@ -62,7 +62,8 @@ def joined(seqs, gaps, pad: int):
     blank(pad)
     return LandmarkSequence(landmarks=np.concatenate(lm), present=np.concatenate(present),
                             score=np.concatenate(score), fps=seqs[0].fps,
-                            image_size=seqs[0].image_size, source="concatenated clips")
+                            image_size=seqs[0].image_size,
+                            source=seqs[0].source if len(seqs) == 1 else "concatenated clips")
 
 
 def score(data: list[str], checkpoint: str, pad: int, left_handed: bool = False,
