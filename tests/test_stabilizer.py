@@ -313,6 +313,7 @@ def test_repeat_gap_blocks_the_same_gloss_but_not_others():
     with pytest.raises(ValueError, match="repeat_gap"):
         StabilizerConfig(repeat_gap=-1)
 
+
 @pytest.mark.parametrize("gap", [0, 1, 8, 24, 40])
 def test_repeat_gap_boundary_is_exact(gap):
     """The same gloss, re-armed by an IDLE frame, commits again on the first frame more than
