@@ -164,6 +164,40 @@ def test_manifest_loads_with_paths_relative_to_it_and_temperature_sharpens(mixdi
     assert rec.model is rec.gate.model  # the out-of-distribution guard reads the gate's stats
 
 
+def test_expert_glosses_keep_the_expert_to_some_of_its_signs(mixdir):
+    """A live model as the expert of the command signs only: the letters and IDLE stay the
+    gate's, the command mass is the gate's, and it is split as the expert reads the commands."""
+    from signvla.recognition.predict import load_recognizer
+
+    _checkpoint(mixdir / "live2.pt", GATE, 9)
+    rec = load_recognizer(_manifest(mixdir / "cmd.json", expert="live2.pt", rule="poe",
+                                    expert_glosses="commands"))
+    gate, expert = load_recognizer(mixdir / "gate.pt"), load_recognizer(mixdir / "live2.pt")
+    assert rec.expert_glosses == tuple(get_vocabulary("commands").glosses)
+    x = np.random.default_rng(8).normal(size=(6, 32, 544)).astype(np.float32)
+    m = np.ones((6, 32), bool)
+    out, p, q = (r.predict_proba_batch(x, m) for r in (rec, gate, expert))
+    cmd = [GATE.glosses.index(g) for g in get_vocabulary("commands").glosses]
+    rest = [i for i in range(len(GATE)) if i not in cmd]
+    np.testing.assert_allclose(out[:, rest], p[:, rest], atol=1e-6)
+    np.testing.assert_allclose(out[:, cmd].sum(axis=1), p[:, cmd].sum(axis=1), atol=1e-5)
+    want = p[:, cmd] * q[:, cmd]
+    want = p[:, cmd].sum(axis=1, keepdims=True) * want / want.sum(axis=1, keepdims=True)
+    np.testing.assert_allclose(out[:, cmd], want, atol=1e-5)
+    # a list works as a vocabulary name does; without it every expert sign takes part
+    two = load_recognizer(_manifest(mixdir / "two.json", expert="live2.pt", rule="poe",
+                                    expert_glosses=["BOOK", "APPLE"]))
+    keep = [GATE.glosses.index(g) for g in ("APPLE", "BOOK")]
+    other = [i for i in range(len(GATE)) if i not in keep]
+    o2 = two.predict_proba_batch(x, m)
+    np.testing.assert_allclose(o2[:, other], p[:, other], atol=1e-6)
+    full = load_recognizer(_manifest(mixdir / "full.json", expert="live2.pt", rule="poe"))
+    assert not np.allclose(full.predict_proba_batch(x, m)[:, rest], p[:, rest], atol=1e-4)
+    with pytest.raises(InputError, match="rule 'mean' averages every class; it takes no"):
+        load_recognizer(_manifest(mixdir / "m.json", expert="live2.pt", rule="mean",
+                                  expert_glosses="commands"))
+
+
 def test_mean_manifest_reads_two_live_models_as_their_average(mixdir):
     from signvla.recognition.predict import load_recognizer
 
@@ -189,6 +223,12 @@ def test_mean_manifest_reads_two_live_models_as_their_average(mixdir):
     ({"expert": "other.json"}, "'expert' names the mixture 'other.json'; it must be one model"),
     ({"expert_temperature": 0}, "expert_temperature must be a number > 0, got 0"),
     ({"expert_temperature": "hot"}, "expert_temperature must be a number > 0, got 'hot'"),
+    ({"expert_glosses": "nouns"}, "expert_glosses: unknown vocabulary 'nouns'; choose one of: "),
+    ({"expert_glosses": ["BOOK", "A"]}, "expert_glosses names A, not signs of the expert's "
+                                        "vocabulary 'commands+idle'"),
+    ({"expert_glosses": []}, "expert_glosses must be a vocabulary name or a non-empty list"),
+    ({"expert_glosses": 3}, "expert_glosses must be a vocabulary name or a non-empty list of "
+                            "glosses, got 3"),
 ])
 def test_bad_manifests_are_refused_with_the_bad_value(mixdir, fields, message):
     from signvla.recognition.predict import load_recognizer

@@ -26,11 +26,40 @@ RULES = ("poe", "mass", "mass_idle", "top", "rank", "mean")
 DEFAULT_RULE = "mass"  # a manifest without "rule" means this
 
 
-def _group_indices(gate_vocab, expert_vocab) -> tuple[np.ndarray, np.ndarray, int | None, int | None]:
+def expert_gloss_list(expert_glosses: Any) -> tuple[str, ...] | None:
+    """The glosses a manifest's ``expert_glosses`` names: a vocabulary name of
+    :mod:`signvla.vocab` (``"commands"``) or a list of glosses; None means all of the expert's."""
+    if expert_glosses is None:
+        return None
+    if isinstance(expert_glosses, str):
+        from signvla.vocab import get_vocabulary
+
+        try:
+            return tuple(get_vocabulary(expert_glosses).glosses)
+        except (KeyError, ValueError) as exc:
+            raise InputError(f"expert_glosses: {exc.args[0]}") from None
+    if (not isinstance(expert_glosses, (list, tuple)) or not expert_glosses
+            or not all(isinstance(g, str) and g for g in expert_glosses)):
+        raise InputError(f"expert_glosses must be a vocabulary name or a non-empty list of "
+                         f"glosses, got {expert_glosses!r}")
+    return tuple(expert_glosses)
+
+
+def _group_indices(gate_vocab, expert_vocab, only: Any = None
+                   ) -> tuple[np.ndarray, np.ndarray, int | None, int | None]:
     """(indices of the expert's glosses in the gate's vocabulary, the same in the expert's, the
-    gate's IDLE index, the expert's IDLE index)."""
+    gate's IDLE index, the expert's IDLE index). ``only`` (:func:`expert_gloss_list`) keeps the
+    expert to some of its glosses; the gate alone reads the rest."""
     g_idle, e_idle = gate_vocab.idle_index, expert_vocab.idle_index
     shared = [g for i, g in enumerate(expert_vocab.glosses) if i != e_idle]
+    keep = expert_gloss_list(only)
+    if keep is not None:
+        idle = expert_vocab.glosses[e_idle] if e_idle is not None else None
+        unknown = [g for g in keep if g not in shared and g != idle]
+        if unknown:
+            raise InputError(f"expert_glosses names {', '.join(unknown[:8])}, not signs of the "
+                             f"expert's vocabulary {expert_vocab.name!r}")
+        shared = [g for g in shared if g in set(keep)]
     missing = [g for g in shared if g not in gate_vocab.glosses]
     if missing:
         raise InputError(f"the expert's glosses {', '.join(missing[:8])} are not in the gate's "
@@ -138,7 +167,8 @@ class MixtureRecognizer(WindowReader):
     and an expert recognizer (same window length and features)."""
 
     def __init__(self, gate: Any, expert: Any, rule: str = DEFAULT_RULE, path: Any = None,
-                 meta: dict | None = None, expert_temperature: float = 1.0) -> None:
+                 meta: dict | None = None, expert_temperature: float = 1.0,
+                 expert_glosses: Any = None) -> None:
         if rule not in RULES:
             raise InputError(f"unknown mixture rule {rule!r}; choose one of: {', '.join(RULES)}")
         t = expert_temperature
@@ -155,7 +185,10 @@ class MixtureRecognizer(WindowReader):
         self.spec = gate.spec
         self.path = path
         self.meta = dict(meta or {})
-        self._idx = _group_indices(gate.vocab, expert.vocab)
+        self._idx = _group_indices(gate.vocab, expert.vocab, expert_glosses)
+        self.expert_glosses = expert_gloss_list(expert_glosses)
+        if rule == "mean" and expert_glosses is not None:
+            raise InputError("rule 'mean' averages every class; it takes no expert_glosses")
         if rule == "mean" and sorted(gate.vocab.glosses) != sorted(expert.vocab.glosses):
             raise InputError(f"rule 'mean' averages two models of one vocabulary; the gate's "
                              f"{gate.vocab.name!r} ({len(gate.vocab)} glosses) and the expert's "
@@ -186,4 +219,5 @@ class MixtureRecognizer(WindowReader):
         return self.gate.attention(window, mask)
 
 
-__all__ = ["RULES", "TEMPERATURES", "MixtureRecognizer", "combine", "fit_temperature"]
+__all__ = ["RULES", "TEMPERATURES", "MixtureRecognizer", "combine", "expert_gloss_list",
+           "fit_temperature"]

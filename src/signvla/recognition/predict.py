@@ -155,7 +155,9 @@ def is_mixture(path: str | os.PathLike) -> bool:
 
 def read_mixture(path: str | os.PathLike) -> dict:
     """A mixture manifest, checked: ``{"format", "format_version", "gate", "expert", "rule"}``;
-    ``gate`` and ``expert`` are embedded names or checkpoint paths relative to the manifest."""
+    ``gate`` and ``expert`` are embedded names or checkpoint paths relative to the manifest.
+    Optional: ``expert_temperature`` (1.0) and ``expert_glosses`` (a vocabulary name or a list:
+    the expert reads only those of its signs; checked when the mixture is built)."""
     import json
 
     from signvla.recognition.mixture import DEFAULT_RULE, RULES
@@ -219,7 +221,8 @@ def load_recognizer(name_or_path: str | os.PathLike = "commands", spec: FeatureS
         expert = load_recognizer(m["expert"], spec, threads)
         return MixtureRecognizer(gate, expert, m["rule"], path=path,
                                  meta={"mixture": m, **gate.meta},
-                                 expert_temperature=m["expert_temperature"])  # type: ignore[return-value]
+                                 expert_temperature=m["expert_temperature"],
+                                 expert_glosses=m.get("expert_glosses"))  # type: ignore[return-value]
     ck = load_checkpoint(path, spec=spec)
     if threads is not None:
         require("torch").set_num_threads(max(1, int(threads)))
