@@ -123,6 +123,37 @@ def test_an_action_sign_that_cannot_continue_starts_a_new_command():
     assert isinstance(ev[-1], CommandPending) and ev[-1].translation.instruction == MILK
 
 
+def test_a_false_start_is_dropped_and_the_command_before_it_continues():
+    """PICK read from the first frames of PUT (or a signer restarting a sign): a lone action
+    sign abandoned at once for another action carries nothing, so the sequence it discarded
+    continues with the second, and still waits for YES."""
+    s = ControlSession("object")
+    ev = run(s, "PICK BUTTER PICK PUT IN BASKET")
+    assert [e.glosses for e in ev if isinstance(e, Discarded)] == [("PICK", "BUTTER"), ("PICK",)]
+    assert "false start: PICK followed at once by PUT; PICK BUTTER continues" in ev[4].reason
+    assert isinstance(ev[-1], CommandPending) and ev[-1].translation.instruction == BUTTER
+    assert s.current is None
+    assert s.feed("YES", 9.0)[0].instruction == BUTTER
+    # off: the old reading (the second PICK starts a new command, PUT another, no instruction)
+    off = ControlSession("object", ControlConfig(repair_false_starts=False))
+    ev = run(off, "PICK BUTTER PICK PUT IN BASKET YES")
+    assert off.current is None and not any(isinstance(e, CommandPending) for e in ev)
+
+
+@pytest.mark.parametrize("glosses,pending", [
+    ("PICK BUTTER PICK MILK PUT IN", ("PICK", "MILK", "PUT", "IN")),  # a real restart: kept
+    ("PICK BUTTER TAKE MILK", ("TAKE", "MILK")),  # the new action got its object
+    ("PICK BUTTER PICK NO PUT", ("PUT",)),  # NO in between: nothing to continue
+    ("PICK BUTTER PICK STOP PUT", ("PUT",)),  # STOP clears everything
+    ("PICK BUTTER OPEN PICK", ("PICK",)),  # PICK BUTTER PICK does not parse: no repair
+    ("PICK BUTTER PICK PUT PICK", ("PICK",)),  # one repair, then a plain new command
+])
+def test_false_start_repair_applies_only_to_a_lone_action_abandoned_at_once(glosses, pending):
+    s = ControlSession("object")
+    run(s, glosses)
+    assert s.pending == pending
+
+
 def test_waiting_command_is_protected_from_stray_glosses_and_replaced_by_a_new_action():
     s = ControlSession("object")
     run(s, "PICK BUTTER BASKET")
@@ -224,7 +255,7 @@ def test_fed_from_stabilizer_commits():
     assert ev[-1].instruction == "put the bowl on the plate"
 
 
-CONTROL_ALPHABET = ["PICK", "BUTTER", "BASKET", "MILK", "YES", "NO", "STOP", "LEFT"]
+CONTROL_ALPHABET = ["PICK", "PUT", "BUTTER", "BASKET", "MILK", "YES", "NO", "STOP", "LEFT"]
 
 
 def test_exhaustive_short_sequences_keep_the_invariants():

@@ -19,6 +19,13 @@ Fed one committed gloss at a time (with its timestamp), a :class:`ControlSession
   dropped at once; the robot must halt;
 * while a complete command waits for YES, a stray gloss that would make it invalid is
   :class:`Ignored` (the pending command is kept), and a new action sign replaces it;
+* a *false start* is repaired (``repair_false_starts``): when an action sign that just started a
+  new command (discarding the pending sequence) is followed at once by another action sign
+  that cannot continue it, the first is dropped and the discarded sequence continues with the
+  second where that parses (``PICK BUTTER PICK PUT IN BASKET`` -> ``PICK BUTTER PUT IN
+  BASKET``; a :class:`Discarded` event names the dropped sign). Signers restart a sign, and a
+  recognizer reading the first frames of PUT as PICK inserts one; a lone verb abandoned for
+  another carries nothing, and the repaired command still waits for YES;
 * with ``confirm="none"`` a complete command is confirmed as soon as it parses;
 * timeouts (checked on every gloss and by :meth:`ControlSession.tick`): after
   ``spell_end_s`` without a gloss, a sequence that ends in a fingerspelled word (or in an
@@ -50,6 +57,10 @@ class ControlConfig:
     reset_after_s: float | None = 6.0  # an incomplete sequence idle this long is dropped
     confirm_timeout_s: float | None = None  # a command waiting for YES expires (None: waits)
     spell_end_s: float = 1.0  # pause that ends a trailing fingerspelled word / object name
+    # an action sign that started a new command and is followed at once by another action
+    # that cannot continue it is a false start: it is dropped and the sequence it discarded
+    # continues with the new action, where that parses (see the module docstring)
+    repair_false_starts: bool = True
 
     def __post_init__(self) -> None:
         if self.confirm not in CONFIRM_RULES:
@@ -169,6 +180,7 @@ class _State:
     current: Translation | None = None  # confirmed, executing
     last_t: float | None = None  # time of the last pending gloss
     now: float | None = None  # latest time seen
+    restart: list[str] | None = None  # what the lone pending action sign discarded
 
 
 class ControlSession:
@@ -236,7 +248,7 @@ class ControlSession:
         kind = GLOSS_KIND.get(g)
         if g == "STOP":
             ev = Stop(t, tuple(s.pending), s.current.instruction if s.current else None)
-            s.pending, s.waiting, s.current, s.last_t = [], None, None, None
+            s.pending, s.waiting, s.current, s.last_t, s.restart = [], None, None, None, None
             return [*events, ev]
         if g == "YES":
             return [*events, self._yes(t)]
@@ -251,6 +263,7 @@ class ControlSession:
             # grammar has no role for; they must not destroy a sequence in progress.
             return [*events, Ignored(t, g, f"{g} is not one of the command signs or letters")]
         is_action = kind == GlossKind.ACTION
+        restart, s.restart = s.restart, None  # only the very next grammar gloss may use it
         if s.waiting is not None and is_action:
             events.append(Discarded(t, tuple(s.pending), f"replaced by a new command ({g})"))
             s.pending, s.waiting = [], None
@@ -263,10 +276,20 @@ class ControlSession:
                 return [*events, Ignored(t, g, f"a complete command is waiting ({why}); sign YES "
                                                f"to run it, NO to discard it, or a new action")]
         if isinstance(r, Rejection):
-            if is_action and s.pending:
+            if (is_action and restart and len(s.pending) == 1 and s.waiting is None
+                    and self.config.repair_false_starts):
+                r2 = self.translator.translate([*restart, g], final=False)
+                if not isinstance(r2, Rejection):
+                    events.append(Discarded(t, tuple(s.pending),
+                                            f"false start: {s.pending[0]} followed at once by "
+                                            f"{g}; {' '.join(restart)} continues"))
+                    s.pending, r = list(restart), r2
+            if isinstance(r, Rejection) and is_action and s.pending:
                 events.append(Discarded(t, tuple(s.pending), f"a new command started with {g}"))
-                s.pending = []
+                old, s.pending = list(s.pending), []
                 r = self.translator.translate([g], final=False)
+                if not isinstance(r, Rejection):
+                    s.restart = old
             if isinstance(r, Rejection):
                 seq = (*s.pending, g)
                 s.pending, s.waiting, s.last_t = [], None, None
@@ -314,5 +337,5 @@ class ControlSession:
 
     def _clear(self, ev):
         s = self._s
-        s.pending, s.waiting, s.last_t = [], None, None
+        s.pending, s.waiting, s.last_t, s.restart = [], None, None, None
         return ev
