@@ -854,6 +854,22 @@ def test_stop_button_and_keyboard_stop_the_robot(served, chromium_path):
             assert "Discarded PICK BUTTER" in page.evaluate(
                 "() => document.getElementById('history').textContent")
             assert rt.slot.get().stopped
+            # A false start (PICK abandoned at once for PUT) is dropped and said so; the
+            # command before it continues, then N discards it.
+            for g in ("PICK", "BUTTER", "PICK", "PUT"):
+                page.fill("#typed", g)
+                page.press("#typed", "Enter")
+            page.wait_for_function(
+                "() => document.getElementById('pending').textContent.startsWith('PICK BUTTER PUT')",
+                timeout=20000)
+            assert ("Dropped PICK (false start: PICK followed at once by PUT; PICK BUTTER "
+                    "continues)") in page.evaluate(
+                "() => document.getElementById('history').textContent")
+            page.locator("body").click(position={"x": 5, "y": 5})
+            page.keyboard.press("n")
+            page.wait_for_function(
+                "() => document.getElementById('pending').dataset.state === 'none'",
+                timeout=20000)
             # Escape is STOP even while typing in the text field.
             n_stops = len(rt.result.stops)
             page.locator("#typed").focus()

@@ -311,7 +311,12 @@
           announce("Not a command: " + (e.reason || ""), true);
           break;
         case "Discarded":
-          announce("Discarded " + (e.glosses || []).join(" ") + ".", false);
+          if ((e.reason || "").indexOf("false start") === 0) {
+            // a lone action sign abandoned at once for another: the command before it goes on
+            announce("Dropped " + (e.glosses || []).join(" ") + " (" + e.reason + ").", false);
+          } else {
+            announce("Discarded " + (e.glosses || []).join(" ") + ".", false);
+          }
           break;
         case "Expired":
           announce("Dropped " + (e.glosses || []).join(" ") + ": " + (e.reason || ""), false);
