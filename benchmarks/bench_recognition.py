@@ -4,7 +4,10 @@
 
 Latency is measured for the whole ``Recognizer.predict_proba`` path (input checks, torch
 forward, softmax) and, side by side in the same run, for the bare ``model(x, mask)`` forward,
-so the ratio is the overhead of the seam. Training time is one epoch over a 921-clip training
+so the ratio is the overhead of the seam. A mixture of two live-size models (gate + expert of
+the command signs, rule ``poe``, ``expert_glosses="commands"``; docs/training.md, "Two
+checkpoints read as one") is timed beside one of them, so its cost per window is a ratio from
+one run. Training time is one epoch over a 921-clip training
 set (the paper's train split size) of toy SYNTHETIC clips (``signvla.recognition.toydata``),
 with the default augmentation, plus the validation pass over 224 clips.
 Target from issue 4: median latency <= 2 ms on this CPU.
@@ -86,6 +89,26 @@ def main() -> None:
                              "forward_median_ms": round(raw["median_ms"], 3),
                              "overhead_ratio": round(full["median_ms"] / raw["median_ms"], 3)})
 
+    # a mixture of two live-size models against one of them, side by side
+    from signvla.recognition.mixture import MixtureRecognizer
+
+    live = get_vocabulary("signs+idle")
+    mix_rows = []
+    for threads in args.threads:
+        torch.set_num_threads(threads)
+        recs = []
+        for seed in (0, 1):
+            torch.manual_seed(seed)
+            cfg = ModelConfig(kind="attn-lstm", num_classes=len(live), hidden=64)
+            recs.append(TorchRecognizer(build_model(cfg).eval(), live, 32))
+        mix = MixtureRecognizer(recs[0], recs[1], "poe", expert_glosses="commands")
+        one = _latency(lambda r=recs[0]: r.predict_proba(w, m), reps)
+        two = _latency(lambda r=mix: r.predict_proba(w, m), reps)
+        mix_rows.append({"threads": threads, "one_model_median_ms": round(one["median_ms"], 3),
+                         "mixture_median_ms": round(two["median_ms"], 3),
+                         "mixture_p95_ms": round(two["p95_ms"], 3),
+                         "ratio": round(two["median_ms"] / one["median_ms"], 3)})
+
     # training time per epoch on 921 train / 224 val toy clips (33 classes), one torch thread
     # (the training default: more threads thrash when the CPU is shared)
     torch.set_num_threads(args.train_threads)
@@ -128,11 +151,17 @@ def main() -> None:
         print(f"{r['model']:<30} {r['threads']:>3} {r['params']:>8} "
               f"{r['predict_median_ms']:>10.3f}ms {r['predict_p95_ms']:>5.2f}ms "
               f"{r['forward_median_ms']:>10.3f}ms {r['overhead_ratio']:>6.2f}")
+    print("\nlive-size mixture (gate + command expert, poe) against one live-size model")
+    for r in mix_rows:
+        print(f"  threads {r['threads']}: one {r['one_model_median_ms']:.3f} ms, mixture "
+              f"{r['mixture_median_ms']:.3f} ms (p95 {r['mixture_p95_ms']:.2f}), "
+              f"ratio {r['ratio']:.2f}")
     print(f"\ntraining ({n_train} train + {n_val} val toy SYNTHETIC clips, default augmentation, "
           f"threads {args.train_threads}; features for all clips took {feat_s:.1f} s once)")
     for r in train_rows:
         print(f"{r['model']:<30} {r['seconds_per_epoch']:>8.2f} s/epoch (median of {r['epochs']})")
-    print(json.dumps({"bench": "recognition", "latency": lat_rows, "training": train_rows,
+    print(json.dumps({"bench": "recognition", "latency": lat_rows, "mixture": mix_rows,
+                      "training": train_rows,
                       "feature_seconds": round(feat_s, 2), "target_median_ms": 2.0}))
 
 
