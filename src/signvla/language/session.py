@@ -276,8 +276,7 @@ class ControlSession:
                 return [*events, Ignored(t, g, f"a complete command is waiting ({why}); sign YES "
                                                f"to run it, NO to discard it, or a new action")]
         if isinstance(r, Rejection):
-            if (is_action and restart and len(s.pending) == 1 and s.waiting is None
-                    and self.config.repair_false_starts):
+            if is_action and restart and len(s.pending) == 1 and self.config.repair_false_starts:
                 r2 = self.translator.translate([*restart, g], final=False)
                 if not isinstance(r2, Rejection):
                     events.append(Discarded(t, tuple(s.pending),

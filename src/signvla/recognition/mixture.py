@@ -59,7 +59,8 @@ def _group_indices(gate_vocab, expert_vocab, only: Any = None
         if unknown:
             raise InputError(f"expert_glosses names {', '.join(unknown[:8])}, not signs of the "
                              f"expert's vocabulary {expert_vocab.name!r}")
-        shared = [g for g in shared if g in set(keep)]
+        wanted = set(keep)
+        shared = [g for g in shared if g in wanted]
     missing = [g for g in shared if g not in gate_vocab.glosses]
     if missing:
         raise InputError(f"the expert's glosses {', '.join(missing[:8])} are not in the gate's "
@@ -185,8 +186,8 @@ class MixtureRecognizer(WindowReader):
         self.spec = gate.spec
         self.path = path
         self.meta = dict(meta or {})
-        self._idx = _group_indices(gate.vocab, expert.vocab, expert_glosses)
         self.expert_glosses = expert_gloss_list(expert_glosses)
+        self._idx = _group_indices(gate.vocab, expert.vocab, self.expert_glosses)
         if rule == "mean" and expert_glosses is not None:
             raise InputError("rule 'mean' averages every class; it takes no expert_glosses")
         if rule == "mean" and sorted(gate.vocab.glosses) != sorted(expert.vocab.glosses):
