@@ -21,6 +21,9 @@ Paths:
                       thread feeds the landmark thread)
   pipelined GIL 0.5ms the same with the interpreter's thread switch interval at 0.5 ms instead
                       of Python's 5 (``PipelineConfig.gil_switch_ms``), to show what it buys
+  pipelined, no grid  ``pipelined`` without the rate adapter every live driver has
+                      (``build_pipeline(grid_fps=None)``): what putting frames on the 30 Hz grid
+                      costs (docs/streaming.md, "Any frame rate")
 
 Latency per frame = the frame leaving the source -> its commit decision made (the buffer and the
 session have seen it). At full throughput it includes the time a frame waits in a queue; the
@@ -134,8 +137,9 @@ def main() -> None:
 
     last = {}
 
-    def full(config, from_file: bool, paced: bool = False) -> dict:
-        pipe = build_pipeline(args.checkpoint, "object", "paper", "yes", aspect=w / h)
+    def full(config, from_file: bool, paced: bool = False, grid: bool = True) -> dict:
+        pipe = build_pipeline(args.checkpoint, "object", "paper", "yes", aspect=w / h,
+                              **({} if grid else {"grid_fps": None}))
         src = VideoFileSource(clip) if from_file else (_Paced(frames) if paced else frames)
         t_start = time.perf_counter()
         captured = []  # paced: capture time (when the camera had the frame) -> decision
@@ -159,6 +163,7 @@ def main() -> None:
         "sequential": lambda: full(SEQUENTIAL, False),
         "pipelined": lambda: full(LOSSLESS, False),
         "pipelined GIL 0.5ms": lambda: full(replace(LOSSLESS, gil_switch_ms=0.5), False),
+        "pipelined, no grid": lambda: full(LOSSLESS, False, grid=False),
         "sequential file": lambda: full(SEQUENTIAL, True),
         "pipelined file": lambda: full(LOSSLESS, True),
     }
@@ -188,8 +193,8 @@ def main() -> None:
             row["dropped"] = int(sum(x["dropped"] for x in xs))
         table[k] = row
     # The MP4 is lossy (its frames are not the in-memory ones): compare within each source.
-    mem = [x for k, xs in runs.items() if k in ("sequential", "pipelined") or "paced" in k
-           for x in xs]
+    mem = [x for k, xs in runs.items()
+           if k in ("sequential", "pipelined", "pipelined, no grid") or "paced" in k for x in xs]
     fil = runs["sequential file"] + runs["pipelined file"]
     same_commits = all(x["commits"] == grp[0]["commits"] for grp in (mem, fil) for x in grp)
     stages = runs["sequential file"][-1]["timing"]

@@ -60,6 +60,22 @@ def test_video_file_source_reads_rgb_in_order(tmp_path):
     src.close()
 
 
+def test_video_file_source_keeps_a_variable_frame_rate(tmp_path):
+    """A phone video at 30 fps, then 15 (a dim room): each frame's time is its own timestamp,
+    not index / the average rate OpenCV reports; an explicit fps overrides the timestamps."""
+    times = [k / 30 for k in range(30)] + [1 + k / 15 for k in range(15)]
+    frames = _colour_frames(45, w=64, h=48)
+    pytest.importorskip("av", reason="PyAV (the 'sim' extra) writes variable-rate video")
+    from videos import write_vfr_mp4
+
+    path = write_vfr_mp4(tmp_path / "vfr.mp4", frames, times)
+    src = open_source(path)
+    assert src.fps != pytest.approx(30)  # the container's average rate
+    got = [f.t for f in src]
+    assert got == pytest.approx(times, abs=1e-3)
+    assert [f.t for f in VideoFileSource(path, fps=30)] == pytest.approx([i / 30 for i in range(45)])
+
+
 def test_bad_videos_are_named_with_the_reason(tmp_path):
     (tmp_path / "empty.mp4").write_bytes(b"")
     (tmp_path / "junk.mp4").write_bytes(b"\x00garbage" * 100)

@@ -372,7 +372,8 @@ def test_pipelined_run_equals_the_sequential_run_on_real_mediapipe(signer_clip, 
 def test_backpressure_drops_the_oldest_frames_and_counts_them(signer_clip):
     """A consumer that falls behind (it stalls on its first frame until the landmark thread
     has had to drop one): with ``drop_oldest`` the dropped frames are counted in the run's stats
-    and the pipeline summary; what arrives is in order, with its own timestamps, newest last."""
+    and the pipeline summary; what arrives is in order, with its own timestamps, newest last;
+    and the model still gets one step per 1/30 s (the rate adapter interpolates the gap)."""
     from signvla.stream.pipelining import PipelineConfig
 
     frames, _ = signer_clip
@@ -393,8 +394,10 @@ def test_backpressure_drops_the_oldest_frames_and_counts_them(signer_clip):
     st = run.stats()
     idx = [g[0] for g in got]
     assert st["dropped"]["landmarks"] >= 1 and st["dropped_total"] == len(frames) - len(got)
-    assert st["frames_read"] == len(frames) and st["frames_done"] == len(got) == pipe.frames
+    assert st["frames_read"] == len(frames) and st["frames_done"] == len(got) == pipe.camera_frames
     assert idx == sorted(set(idx)) and idx[0] == 0 and idx[-1] == len(frames) - 1
+    # the rate adapter fills the time the dropped frames covered: the model saw every grid step
+    assert pipe.frames == len(frames)
     assert all(t == frames[i].t == o for i, t, o in got)
     assert pipe.summary()["pipeline"]["dropped_total"] == st["dropped_total"]
 
@@ -434,3 +437,49 @@ def test_stream_cli_replays_a_landmark_recording_like_the_pipeline(tmp_path, cap
     assert main(["stream", "--source", str(tmp_path / "s.npz"), "--out", str(tmp_path / "a.mp4"),
                  "--json"]) == 1
     assert "holds landmarks, no frames to draw on" in json.loads(capsys.readouterr().out)["error"]
+
+
+def test_stream_cli_reads_a_60fps_recording_on_the_30hz_grid(tmp_path, capsys):
+    """A 60 fps landmark file made from 30 fps frames streams as those frames: the same commits
+    and instruction, 2n - 1 camera frames on n grid frames, and the start line says so."""
+    import json
+
+    from signvla.cli import main
+    from signvla.data.synth import generate_stream
+
+    seq = generate_stream("PICK BUTTER PUT IN BASKET YES", signer=106, seed=0,
+                          noise="mediapipe").truth
+    seq.save(tmp_path / "s30.npz")
+    seq.at_fps(60).save(tmp_path / "s60.npz")
+    got = {}
+    for name in ("s30.npz", "s60.npz"):
+        assert main(["stream", "--source", str(tmp_path / name), "--headless", "--json"]) == 0
+        cap = capsys.readouterr()
+        got[name] = json.loads(cap.out.strip().splitlines()[-1])
+        got[name]["stderr"] = cap.err
+    a, b = got["s30.npz"], got["s60.npz"]
+    assert b["glosses"] == a["glosses"] and a["glosses"][-1] == "YES"
+    assert b["instruction"] == a["instruction"] == "pick up the butter and place it in the basket"
+    assert a["camera_frames"] == a["frames"] == len(seq) and a["grid_fps"] == 30
+    assert b["camera_frames"] == 2 * len(seq) - 1 and b["frames"] == len(seq)
+    assert "@ 60 fps, resampled to the model's 30 Hz" in b["stderr"]
+    assert "resampled" not in a["stderr"]
+
+
+def test_stream_cli_fps_says_what_rate_a_file_is(tmp_path, capsys):
+    """--fps tells the rate of a file that does not carry one (an image folder, per-frame
+    .npy) or carries a wrong one: a 30 fps recording declared as 60 fps spans half the time,
+    so the model's grid gets about half as many frames."""
+    import json
+
+    from signvla.cli import main
+    from signvla.data.synth import generate_stream
+
+    seq = generate_stream("YES", signer=106, seed=0, noise="mediapipe").truth
+    seq.save(tmp_path / "s.npz")
+    assert main(["stream", "--source", str(tmp_path / "s.npz"), "--headless", "--json",
+                 "--fps", "60"]) == 0
+    cap = capsys.readouterr()
+    r = json.loads(cap.out.strip().splitlines()[-1])
+    assert r["camera_frames"] == len(seq) and r["frames"] == (len(seq) - 1) // 2 + 1
+    assert "@ 60 fps, resampled to the model's 30 Hz" in cap.err

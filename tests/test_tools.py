@@ -253,3 +253,24 @@ def test_check_aspect_finds_known_frame_sizes_of_pose_files(tmp_path):
     assert len(out["recordings"]) == 3
     for row in out["recordings"]:
         assert abs(row["error_pct"]) < 5, row
+
+
+def test_score_frame_rates_reads_a_command_at_two_camera_rates(tmp_path):
+    """The frame-rate probe on the demo's command at 30 and 60 fps: at 30 the bare sign side
+    and the adapted one read alike; its errors are one usage line and exit 2."""
+    out = tmp_path / "r.json"
+    r = subprocess.run([sys.executable, str(REPO / "tools" / "score_frame_rates.py"), "--limit",
+                        "1", "--fps", "30,60", "--json", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(out.read_text())
+    assert res["streams"] == 1 and set(res["rates"]) == {"30", "60"}
+    assert res["rates"]["30"]["bare"] == res["rates"]["30"]["grid"]
+    assert res["rates"]["30"]["grid"]["right"] == 1 and res["rates"]["60"]["grid"]["right"] == 1
+    assert "| 60 |" in r.stdout
+    for bad, msg in ((["--fps", "0"], "--fps rates must lie in 1..240"),
+                     (["--checkpoint", "nosuch"], "checkpoint not found"),
+                     (["--noise", "nosuch"], "unknown noise preset")):
+        r = subprocess.run([sys.executable, str(REPO / "tools" / "score_frame_rates.py"), *bad],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, bad

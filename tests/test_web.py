@@ -540,8 +540,10 @@ def test_pipelined_server_replies_equal_the_sequential_sign_side(served, clip):
     assert [r.get("type") for r in replies] == ["frame"] * len(jpegs), replies[:3]
     assert [r["seq"] for r in replies] == list(range(len(jpegs)))
     cfg = served.app.config
-    pipe = build_pipeline(cfg.checkpoint, cfg.suite, cfg.preset, cfg.confirm, aspect=4 / 3)
-    ad = RateAdapter(pipe, cfg.grid_fps, cfg.max_gap_s)
+    # the server's own sign side: build_pipeline on the page's grid (a RateAdapter)
+    pipe = ad = build_pipeline(cfg.checkpoint, cfg.suite, cfg.preset, cfg.confirm, aspect=4 / 3,
+                               grid_fps=cfg.grid_fps, max_gap_s=cfg.max_gap_s)
+    assert isinstance(ad, RateAdapter)
     c0, s0 = served.app._client_origin  # the server's clock: its origin for this connection
     last = s0 - 0.1 if s0 else 0.0  # the clock before this connection (WebApp._clock)
     mine = []
@@ -645,8 +647,10 @@ def offline_reading(clip, served):
 
     cfg = served.app.config
     frames, fps = read_y4m(clip)
-    pipe = build_pipeline(cfg.checkpoint, cfg.suite, cfg.preset, cfg.confirm, aspect=4 / 3)
-    ad = RateAdapter(pipe, cfg.grid_fps, cfg.max_gap_s)
+    # the server's own sign side: build_pipeline on the page's grid (a RateAdapter)
+    pipe = ad = build_pipeline(cfg.checkpoint, cfg.suite, cfg.preset, cfg.confirm, aspect=4 / 3,
+                               grid_fps=cfg.grid_fps, max_gap_s=cfg.max_gap_s)
+    assert isinstance(ad, RateAdapter)
     try:
         for i, f in enumerate(frames):
             ad.process(f, i / fps)

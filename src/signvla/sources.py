@@ -123,7 +123,15 @@ class VideoFileSource:
     """Frames of a video file decoded with OpenCV.
 
     The file is opened and its first frame decoded in the constructor, so a missing, corrupt or
-    empty video fails early, by name, before any work is spent on it."""
+    empty video fails early, by name, before any work is spent on it.
+
+    Each frame's time is the container's own timestamp (its presentation time, from the start
+    of the file), not its index over the nominal rate: phones record at a variable rate (30
+    fps in daylight, 15 in a dim room, in one file), where the index would play the slow part
+    too fast and the fast part too slow; the live sign side puts frames on the model's grid by
+    these times (:class:`signvla.stream.rate.RateAdapter`). Where a timestamp is missing or
+    does not advance, the frame is one nominal interval after the previous one. ``fps`` given
+    explicitly means "these frames are that rate": index / fps, timestamps ignored."""
 
     def __init__(self, path: str | os.PathLike, fps: float | None = None) -> None:
         cv2 = require("cv2", purpose="reading video files")
@@ -154,8 +162,10 @@ class VideoFileSource:
             self._cap.release()
             raise InputError(f"video {self.path} has no decodable frames (corrupt or empty)")
         self._first = first
+        self._first_ms = self._cap.get(cv2.CAP_PROP_POS_MSEC)
         native = float(self._cap.get(cv2.CAP_PROP_FPS) or 0.0)
         self.fps = float(fps) if fps else (native if 0 < native < 1000 else DEFAULT_FPS)
+        self.use_timestamps = not fps  # an explicit rate overrides the container's times
         self.size = (int(first.shape[1]), int(first.shape[0]))
         n = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
         self.num_frames = n if n > 0 else None
@@ -169,14 +179,30 @@ class VideoFileSource:
             ok, self._first = self._cap.read()
             if not ok:
                 raise InputError(f"video {self.path} could not be re-read")
+            self._first_ms = self._cap.get(cv2.CAP_PROP_POS_MSEC)
         self._used = True
-        bgr, i = self._first, 0
+        bgr, i, ms = self._first, 0, self._first_ms
+        t0 = t_prev = None
         while bgr is not None:
-            yield Frame(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), i / self.fps, i)
+            if not self.use_timestamps:
+                t = i / self.fps
+            else:
+                stamp = float(ms) / 1000.0 if ms is not None and np.isfinite(ms) else None
+                if t0 is None:
+                    t0 = stamp if stamp is not None and stamp >= 0 else 0.0
+                    t = 0.0
+                elif stamp is not None and stamp - t0 > t_prev + 1e-9:
+                    t = stamp - t0
+                else:  # no usable timestamp: one nominal interval on
+                    t = t_prev + 1.0 / self.fps
+                t_prev = t
+            yield Frame(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), t, i)
             i += 1
             ok, bgr = self._cap.read()
             if not ok:
                 bgr = None
+            else:
+                ms = self._cap.get(cv2.CAP_PROP_POS_MSEC)
 
     def close(self) -> None:
         self._cap.release()

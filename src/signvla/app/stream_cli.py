@@ -43,10 +43,28 @@ def add_stream_args(p: argparse.ArgumentParser) -> None:
                    help="write the annotated video to this file (.mp4)")
     p.add_argument("--record-probs", default=None,
                    help="save the probability stream (.npz) for exact offline replay")
+    p.add_argument("--fps", type=float, default=None,
+                   help="the frame rate of a file whose own is missing or wrong (an image "
+                        "folder is read as 30 fps; a video by its frames' timestamps; a landmark "
+                        "file by the rate it stores); not for a webcam, whose frames carry their "
+                        "capture times. Frames reach the model on its 30 Hz grid either way")
     p.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
     p.add_argument("--sequential", action="store_true",
                    help="every stage on one thread, one frame after another (default: decoding "
                         "and MediaPipe on threads of their own, overlapping the rest)")
+
+
+def _frames_in(pipe) -> int:
+    """Frames the source gave (a rate adapter's grid may hold more or fewer)."""
+    return int(getattr(pipe, "camera_frames", pipe.frames))
+
+
+def _on_grid(fps: float, pipe) -> str:
+    """How the source's frame rate reaches the model, for the start line."""
+    grid = getattr(pipe, "fps", None)
+    if grid is None or abs(float(fps) - grid) < 1e-6:
+        return ""
+    return f", resampled to the model's {grid:g} Hz"
 
 
 class _Reporter:
@@ -90,7 +108,7 @@ def _stream_video(args: argparse.Namespace):
     from signvla.sources import open_source
     from signvla.stream.overlay import draw_hands, draw_panel
 
-    src = open_source(args.source)
+    src = open_source(args.source, fps=args.fps)
     w, h = src.size
     pipe = build_pipeline(args.checkpoint, args.scene, args.preset, args.confirm, args.stride,
                           args.threshold, args.mirrored, aspect=(w / h) if w and h else 1.0,
@@ -108,7 +126,8 @@ def _stream_video(args: argparse.Namespace):
     if args.out:
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
         writer = cv2.VideoWriter(args.out, cv2.VideoWriter_fourcc(*"mp4v"), src.fps or 30.0, (w, h))
-    info(f"streaming {src.name} ({w}x{h} @ {src.fps:g} fps) with {args.checkpoint}")
+    info(f"streaming {src.name} ({w}x{h} @ {src.fps:g} fps{_on_grid(src.fps, pipe)}) with "
+         f"{args.checkpoint}")
     t_start = time.perf_counter()
     report = _Reporter(args.json)
     # Decoding and MediaPipe run ahead on their own threads (lossless for a file; a webcam drops
@@ -129,7 +148,7 @@ def _stream_video(args: argparse.Namespace):
                         cv2.imshow("SignVLA", bgr)
                         if cv2.waitKey(1) & 0xFF in (27, ord("q")):
                             break
-                if args.max_frames and pipe.frames >= args.max_frames:
+                if args.max_frames and _frames_in(pipe) >= args.max_frames:
                     break
     finally:
         src.close()
@@ -148,6 +167,14 @@ def cmd_stream(args: argparse.Namespace) -> dict:
     check_file_out("--out", args.out, (".mp4",))
     check_scene(args.scene)
     landmarks = is_landmark_input(args.source)
+    if args.fps is not None:
+        from signvla.sources import is_webcam
+
+        if not 1 <= args.fps <= 240:
+            raise InputError(f"--fps {args.fps:g}: a frame rate must lie in 1..240")
+        if is_webcam(args.source):
+            raise InputError(f"--fps is for files; {args.source}'s frames carry their capture "
+                             f"times (leave --fps off)")
     if landmarks and args.out:
         raise InputError(f"--out writes the annotated video; {args.source} holds landmarks, no "
                          f"frames to draw on (leave --out off)")
@@ -157,18 +184,20 @@ def cmd_stream(args: argparse.Namespace) -> dict:
         from signvla.recognition.predict import load_clip
 
         seq = load_clip(args.source, mirrored=args.mirrored)
+        if args.fps is not None:
+            seq.fps = float(args.fps)
         pipe = build_pipeline(args.checkpoint, args.scene, args.preset, args.confirm,
                               args.stride, args.threshold, aspect=seq.aspect,
                               left_handed=args.left_handed, extractor=False)
-        info(f"streaming the landmarks of {args.source} ({len(seq)} frames @ {seq.fps:g} fps) "
-             f"with {args.checkpoint}")
+        info(f"streaming the landmarks of {args.source} ({len(seq)} frames @ {seq.fps:g} fps"
+             f"{_on_grid(seq.fps, pipe)}) with {args.checkpoint}")
         t_start = time.perf_counter()
         report = _Reporter(args.json)
         for i in range(len(seq)):
             out = pipe.process_landmarks(FrameLandmarks(seq.landmarks[i], seq.present[i],
                                                         seq.score[i]), i / seq.fps)
             report(out)
-            if args.max_frames and pipe.frames >= args.max_frames:
+            if args.max_frames and _frames_in(pipe) >= args.max_frames:
                 break
         name = str(args.source)
     else:
@@ -180,9 +209,9 @@ def cmd_stream(args: argparse.Namespace) -> dict:
     cur = pipe.session.current if pipe.session is not None else None
     result = {"ok": True, "source": name, "checkpoint": args.checkpoint, **s,
               "instruction": cur.instruction if cur else None,
-              "wall_s": wall, "fps": pipe.frames / wall if wall > 0 else 0.0,
+              "wall_s": wall, "fps": _frames_in(pipe) / wall if wall > 0 else 0.0,
               "annotated_video": args.out}
-    info(f"{pipe.frames} frames in {wall:.1f}s ({result['fps']:.1f} fps); glosses: "
+    info(f"{_frames_in(pipe)} frames in {wall:.1f}s ({result['fps']:.1f} fps); glosses: "
          f"{' '.join(s['glosses']) or '(none)'}; instruction: {result['instruction']!r}")
     dropped = s.get("pipeline", {}).get("dropped_total", 0)
     if dropped:

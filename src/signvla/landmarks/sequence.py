@@ -163,6 +163,44 @@ class LandmarkSequence:
                                 world, self.fps, self.source, self.extractor, self.image_size,
                                 dict(self.meta), pose)
 
+    def at_fps(self, fps: float) -> LandmarkSequence:
+        """The same recording as a camera at ``fps`` would have sampled it: frames at times
+        k / fps over the clip's span, each hand linear between its two neighbouring frames
+        where it is seen in both, else taken from the nearer one (as
+        :class:`signvla.stream.rate.RateAdapter` does live).
+
+        Why: the live path must read a 15 fps webcam or a 60 fps phone video the way it reads
+        the 30 fps it was trained at; this gives the same signing at any rate to measure that
+        (``tools/score_frame_rates.py``) and to train on recordings of another rate."""
+        if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0 < fps <= 1000:
+            raise InputError(f"fps must be a number in (0, 1000], got {fps!r}")
+        n = len(self)
+        if n == 0 or float(fps) == self.fps:
+            return self.slice(0, n)
+        span = (n - 1) / self.fps
+        x = np.arange(int(np.floor(span * fps + 1e-9)) + 1) * (self.fps / float(fps))
+        i0 = np.clip(np.floor(x + 1e-9).astype(np.int64), 0, n - 1)
+        i1 = np.clip(i0 + 1, 0, n - 1)
+        u = np.clip(x - i0, 0.0, 1.0)
+        near = np.where(u >= 0.5, i1, i0)
+        both = self.present[i0] & self.present[i1]  # (K, 2)
+
+        def blend(arr: np.ndarray) -> np.ndarray:
+            w = u.reshape((-1,) + (1,) * (arr.ndim - 1))
+            mixed = (1 - w) * arr[i0] + w * arr[i1]
+            mask = both.reshape(both.shape + (1,) * (arr.ndim - 2))
+            return np.where(mask, mixed, arr[near]).astype(np.float32)
+
+        present = np.where(both, True, self.present[near])
+        pose = None
+        if self.pose is not None:
+            w = u[:, None, None]
+            pose = ((1 - w) * self.pose[i0] + w * self.pose[i1]).astype(np.float32)
+        return LandmarkSequence(blend(self.landmarks), present, blend(self.score),
+                                None if self.world is None else blend(self.world), float(fps),
+                                self.source, self.extractor, self.image_size,
+                                {**self.meta, "resampled_from_fps": self.fps}, pose)
+
     def hand_counts(self) -> dict[str, int]:
         """Frames with 0, 1 and 2 hands (the extraction summary's numbers)."""
         n = self.present.sum(axis=1)

@@ -39,14 +39,13 @@ def build_runtime(config: ServeConfig):
     policy, wired by :class:`signvla.app.runtime.LiveRuntime`, control thread started."""
     from signvla.app.pipeline import build_pipeline
     from signvla.app.runtime import InstructionSlot, LiveRuntime, RobotController, RuntimeConfig
-    from signvla.stream.rate import RateAdapter
 
-    try:
-        pipeline = build_pipeline(config.checkpoint, config.suite, config.preset, config.confirm,
-                                  aspect=640 / 480, left_handed=config.left_handed)
+    try:  # the page's frames come at whatever rate the browser manages: on the grid
+        adapter = build_pipeline(config.checkpoint, config.suite, config.preset, config.confirm,
+                                 aspect=640 / 480, left_handed=config.left_handed,
+                                 grid_fps=config.grid_fps, max_gap_s=config.max_gap_s)
     except KeyError as exc:
         raise InputError(str(exc.args[0])) from None
-    adapter = RateAdapter(pipeline, config.grid_fps, config.max_gap_s)
     policy, env = build_robot_side(config)
     rcfg = RuntimeConfig(view_size=config.view_size)
     controller = RobotController(env, policy, InstructionSlot(), rcfg)
