@@ -75,3 +75,37 @@ def test_demo_signs_a_command_and_the_robot_does_it(tmp_path, variant):
     os.umask(mask)
     for f in out.iterdir():
         assert f.stat().st_mode & 0o777 == 0o666 & ~mask, (f.name, oct(f.stat().st_mode))
+
+
+@pytest.mark.slow
+@pytest.mark.mediapipe
+@pytest.mark.sim
+def test_run_carries_out_a_command_signed_in_a_variable_rate_video(tmp_path):
+    """`signvla run --source VIDEO` (the lockstep driver on a recorded video), with a video as
+    a phone records one in a dim room: 30 fps, then 15 fps from the second sign on, in one
+    file. The frames are read from the file as the run goes (not all into memory first) and put
+    on the model's grid by their timestamps; the command is confirmed and the scripted expert
+    does it in the tabletop suite."""
+    pytest.importorskip("av", reason="PyAV (the 'sim' extra) writes variable-rate video")
+    from signvla.data.synth import generate_stream
+    from videos import write_vfr_mp4
+
+    st = generate_stream("PICK BUTTER PUT IN BASKET YES", signer=100, seed=0, render=True)
+    cut = st.sign_segments()[1]["start"]
+    keep = [i for i in range(len(st.frames)) if i < cut or (i - cut) % 2 == 0]
+    vfr = write_vfr_mp4(tmp_path / "phone.mp4", st.frames[keep], [i / st.truth.fps for i in keep])
+    out = tmp_path / "run" / "run.mp4"
+    r = subprocess.run([sys.executable, "-m", "signvla.cli", "run", "--json", "--source", str(vfr),
+                        "--policy", "scripted", "--suite", "object", "--task", "6", "--headless",
+                        "--out", str(out)],
+                       capture_output=True, text=True, timeout=1200,
+                       env={"PYTHONPATH": str(REPO / "src"), "SIGNVLA_NO_PROGRESS": "1",
+                            "PATH": "/usr/bin:/bin", "MUJOCO_GL": "egl", "HOME": str(tmp_path)})
+    assert r.returncode == 0, r.stderr[-3000:]
+    rep = json.loads(r.stdout)
+    assert rep["synthetic_signer"] is False and rep["signed"] is None
+    assert rep["recognized_glosses"] == ["PICK", "BUTTER", "PUT", "IN", "BASKET", "YES"], rep["commits"]
+    assert rep["instruction"] == "pick up the butter and place it in the basket"
+    assert rep["instruction_correct"] and rep["success"], rep
+    assert rep["frames"] >= len(st.frames) - 2  # grid steps: the 15 fps part filled in
+    assert out.stat().st_size > 0

@@ -224,8 +224,10 @@ def _frames_for(cfg: DemoConfig, out: Path):
         return frames, fps, (stream.frames.shape[2], stream.frames.shape[1]), truth
     from signvla.sources import open_source
 
+    # The source itself, read frame by frame as the run goes: a phone video decoded into a
+    # list first would hold every frame in memory (a minute of 1080p: over 10 GB).
     src = open_source(cfg.source)
-    return list(src), float(src.fps), tuple(src.size), None
+    return src, float(src.fps), tuple(src.size), None
 
 
 def demo_init_state(requested: int | None, meta, task_id: int) -> tuple[int, str]:
@@ -283,7 +285,8 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     frames, fps, size, truth = _frames_for(cfg, out)
-    if not frames:
+    total = len(frames) if isinstance(frames, list) else getattr(frames, "num_frames", None)
+    if total == 0:
         raise InputError(f"source {cfg.source!r} gave no frames")
     info(f"loading MediaPipe Hands, the {cfg.checkpoint!r} recognizer, policy {cfg.policy!r} "
          f"and suite {cfg.suite!r} task {task_id}")
@@ -301,7 +304,7 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
                       cfg.source == "synthetic", control_hz=rcfg.control_hz)
     controller = RobotController(env, policy, slot, rcfg,
                                  on_step=comp.on_step if writer is not None else None)
-    bar = progress_bar(len(frames), desc="signing -> robot", quiet=cfg.quiet)
+    bar = progress_bar(total, desc="signing -> robot", quiet=cfg.quiet)
     try:
         result = run_lockstep(frames, pipeline, controller, fps, init_state,
                               on_frame=comp.on_frame if writer is not None else None,
@@ -324,6 +327,8 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
         env.close()
         if pipeline.extractor is not None:
             pipeline.extractor.close()
+        if hasattr(frames, "close"):  # a video file: its decoder
+            frames.close()
     snaps = {}
     cv2 = __import__("cv2")
     for name, img in comp.snapshots.items():
