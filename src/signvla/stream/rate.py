@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-#: the frame rate the recognizers and the buffer count in (every training set here is ~30 fps)
+#: the frame rate the recognizers and the buffer count in (the synthetic signer's, at which the
+#: live model's training windows are cut)
 GRID_FPS = 30.0
 #: a longer pause between two frames restarts the grid instead of inventing motion across it
 MAX_GAP_S = 0.5
