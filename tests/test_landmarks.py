@@ -74,6 +74,8 @@ def test_video_file_source_keeps_a_variable_frame_rate(tmp_path):
     got = [f.t for f in src]
     assert got == pytest.approx(times, abs=1e-3)
     assert [f.t for f in VideoFileSource(path, fps=30)] == pytest.approx([i / 30 for i in range(45)])
+    seq = extract_clip(open_source(path), _ValueExtractor())  # stored on an even 30 fps grid
+    assert seq.fps == 30 and len(seq) == 59 and seq.meta["retimed"]["frames"] == 45
 
 
 def test_bad_videos_are_named_with_the_reason(tmp_path):
@@ -295,6 +297,39 @@ def test_extract_clip_tracks_and_resets():
         assert blank.hand_counts()["hands0"] == 3  # no tracking leaks from the previous clip
     finally:
         ex.close()
+
+
+class _ValueExtractor:
+    """Each frame's "landmarks" are its pixel value: which frames an output frame came from."""
+
+    name, has_world, has_pose = "test-value", False, False
+
+    def process(self, rgb, timestamp_ms=None):
+        from signvla.landmarks.base import FrameLandmarks
+
+        lm = np.full((2, 21, 3), float(rgb[0, 0, 0]), np.float32)
+        return FrameLandmarks(lm, np.ones(2, bool), np.ones(2, np.float32))
+
+    def reset(self):
+        pass
+
+    def close(self):
+        pass
+
+
+def test_extract_clip_puts_a_variable_rate_clip_on_an_even_grid():
+    """A phone's clip at 30 fps, then 15: the stored clip is an even 30 fps (the rate most of it
+    was taken at), each frame where the signing was at that time; an even clip is as it was."""
+    times = [k / 30 for k in range(30)] + [1 + k / 15 for k in range(15)]
+    frames = np.zeros((45, 4, 4, 3), np.uint8)
+    frames[..., 0] = np.round(np.array(times) * 100)[:, None, None]  # the value is 100 t
+    seq = extract_clip(ArraySource(frames, fps=23.7, name="phone", timestamps=times),
+                       _ValueExtractor())
+    assert seq.fps == 30 and len(seq) == 59 and seq.meta["retimed"]["frames"] == 45
+    assert np.allclose(seq.landmarks[:, 0, 0, 0], 100 * np.arange(59) / 30, atol=0.51)
+    even = extract_clip(ArraySource(frames[:10], fps=30, name="even"), _ValueExtractor())
+    assert even.fps == 30 and len(even) == 10 and "retimed" not in even.meta
+    assert np.array_equal(even.landmarks[:, 0, 0, 0], frames[:10, 0, 0, 0])
 
 
 class _InterruptedSource(ArraySource):

@@ -43,7 +43,7 @@ def test_at_fps_samples_a_camera_of_another_rate():
     assert np.allclose(double.landmarks[1], 0.5 * (s.landmarks[0] + s.landmarks[1]))
     assert np.allclose(double.world[1], 0.5 * (s.world[0] + s.world[1]))
     assert double.present[5].tolist() == [False, True]  # halfway 2 -> 3: a tie goes to 3
-    assert np.array_equal(double.landmarks[5, 1], 0.5 * (s.landmarks[2, 1] + s.landmarks[3, 1]))
+    assert np.allclose(double.landmarks[5, 1], 0.5 * (s.landmarks[2, 1] + s.landmarks[3, 1]))
     assert double.present[6].tolist() == [False, True]  # frame 3 itself: hand 0 absent
     assert double.present[7].tolist() == [True, True]  # halfway 3 -> 4: frame 4's hand 0
     assert np.array_equal(double.landmarks[7, 0], s.landmarks[4, 0])
@@ -143,3 +143,17 @@ def test_build_pipeline_puts_every_live_driver_on_the_grid(signs, stream30):
     assert pipe.camera_frames == (len(stream30) + 1) // 2 and pipe.frames == len(stream30)
     bare = build_pipeline("signs", "object", "live", "yes", extractor=False, grid_fps=None)
     assert isinstance(bare, SignPipeline)
+
+
+def test_retimed_puts_frames_taken_at_uneven_times_on_a_grid():
+    s = _seq(5)
+    times = [0.0, 0.1, 0.2, 0.3, 0.5]  # 10 fps, then a dropped frame (median interval 0.1 s)
+    r = s.retimed(times)
+    assert r.fps == 10 and len(r) == 6 and r.meta["retimed"] == {"frames": 5, "span_s": 0.5}
+    assert np.array_equal(r.landmarks[[0, 1, 2, 3, 5]], s.landmarks)  # on a frame: that frame
+    assert np.allclose(r.landmarks[4, 1], 0.5 * (s.landmarks[3, 1] + s.landmarks[4, 1]))
+    assert len(s.retimed(times, fps=20)) == 11
+    with pytest.raises(InputError, match="times: 4 for a clip of 5 frames"):
+        s.retimed(times[:4])
+    with pytest.raises(InputError, match=r"increasing; not at frames \[2\]"):
+        s.retimed([0.0, 0.1, 0.1, 0.2, 0.3])

@@ -138,16 +138,22 @@ def extract_clip(source: FrameSource, extractor: LandmarkExtractor,
     The extractor is reset first so tracking state from a previous clip never leaks in.
     ``prefetch_frames`` > 0 decodes that many frames ahead on a thread (see
     :func:`signvla.sources.prefetch`). With ``stop_on_interrupt`` (live recordings), Ctrl-C ends
-    the clip and keeps what was recorded (``meta["interrupted"]``) instead of losing it."""
+    the clip and keeps what was recorded (``meta["interrupted"]``) instead of losing it.
+
+    Frames whose times are not on one even grid (a phone's variable frame rate, a webcam
+    recording that dropped frames) are put on one at the rate most of the clip was taken at
+    (:meth:`LandmarkSequence.retimed`; ``meta["retimed"]`` says so), because a clip stores one
+    ``fps`` and the recognizer reads frames as evenly spaced."""
     from signvla.sources import prefetch
 
     extractor.reset()
     meta = dict(meta or {})
-    lms, pres, scores, worlds, poses = [], [], [], [], []
+    lms, pres, scores, worlds, poses, times = [], [], [], [], [], []
     ts0: int | None = None
     frames = prefetch(source, prefetch_frames) if prefetch_frames > 0 else iter(source)
     try:
         for frame in frames:
+            times.append(float(frame.t))
             ts = int(round(frame.t * 1000.0))
             if ts0 is not None and ts <= ts0:  # the Tasks API needs strictly increasing stamps
                 ts = ts0 + 1
@@ -173,11 +179,21 @@ def extract_clip(source: FrameSource, extractor: LandmarkExtractor,
             close()
     if not lms:
         raise InputError(f"{source.name}: no frames")
-    return LandmarkSequence(
+    seq = LandmarkSequence(
         landmarks=np.stack(lms), present=np.stack(pres), score=np.stack(scores),
         world=np.stack(worlds) if worlds else None, fps=source.fps, source=source.name,
         extractor=extractor.name, image_size=source.size, meta=meta,
         pose=np.stack(poses) if poses else None)
+    return seq.retimed(times) if not evenly_spaced(times, source.fps) else seq
+
+
+def evenly_spaced(times, fps: float, tolerance: float = 0.25) -> bool:
+    """Are frames taken at ``times`` (s) on one grid of ``fps``, to ``tolerance`` of a frame?
+    (Strictly increasing times are needed to retime; others are left as they are.)"""
+    t = np.asarray(times, np.float64)
+    if len(t) < 2 or not np.isfinite(t).all() or (np.diff(t) <= 0).any():
+        return True
+    return bool(np.abs(t - t[0] - np.arange(len(t)) / float(fps)).max() <= tolerance / float(fps))
 
 
 def source_label(path: str | os.PathLike) -> str:
@@ -190,4 +206,4 @@ def source_label(path: str | os.PathLike) -> str:
 
 
 __all__ = ["FrameLandmarks", "LandmarkExtractor", "anatomical_slot", "assign_hands",
-           "extract_clip", "source_label", "unmirror_pose"]
+           "evenly_spaced", "extract_clip", "source_label", "unmirror_pose"]

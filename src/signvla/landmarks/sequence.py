@@ -60,6 +60,11 @@ def _swap_lr(name: str) -> str:
 POSE_MIRROR: tuple[int, ...] = tuple(POSE_LANDMARK_NAMES.index(_swap_lr(n)) for n in POSE_LANDMARK_NAMES)
 
 
+def _check_rate(fps: Any) -> None:
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0 < fps <= 1000:
+        raise InputError(f"fps must be a number in (0, 1000], got {fps!r}")
+
+
 @dataclass
 class LandmarkSequence:
     """Hand landmarks of one clip.
@@ -172,17 +177,49 @@ class LandmarkSequence:
         Why: the live path must read a 15 fps webcam or a 60 fps phone video the way it reads
         the 30 fps it was trained at; this gives the same signing at any rate to measure that
         (``tools/score_frame_rates.py``) and to train on recordings of another rate."""
-        if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0 < fps <= 1000:
-            raise InputError(f"fps must be a number in (0, 1000], got {fps!r}")
+        _check_rate(fps)
         n = len(self)
         if n == 0 or float(fps) == self.fps:
             return self.slice(0, n)
-        span = (n - 1) / self.fps
-        x = np.arange(int(np.floor(span * fps + 1e-9)) + 1) * (self.fps / float(fps))
-        i0 = np.clip(np.floor(x + 1e-9).astype(np.int64), 0, n - 1)
+        out = self._sampled(np.arange(n) / self.fps, float(fps))
+        out.meta["resampled_from_fps"] = self.fps
+        return out
+
+    def retimed(self, times: Any, fps: float | None = None) -> LandmarkSequence:
+        """This clip's frames were taken at ``times`` (seconds, one per frame, increasing): the
+        same signing on an even ``fps`` grid (default: the rate of the median interval, the
+        one most of the clip was taken at), by the rule of :meth:`at_fps`.
+
+        Why: a phone records at a variable rate (30 fps in daylight, 15 in a dim room) and a
+        webcam's recording skips the frames it dropped; a clip stored with one ``fps`` would
+        play those parts too fast or too slow to the model (``signvla extract`` retimes such
+        videos, docs/landmarks.md)."""
+        t = np.asarray(times, np.float64).reshape(-1)
+        if len(t) != len(self):
+            raise InputError(f"times: {len(t)} for a clip of {len(self)} frames")
+        if len(t) and (not np.isfinite(t).all() or (np.diff(t) <= 0).any()):
+            bad = np.flatnonzero(~np.isfinite(t) | np.r_[False, np.diff(t) <= 0])
+            raise InputError(f"times must be finite and increasing; not at frames "
+                             f"{bad[:10].tolist()}")
+        if len(t) < 2:
+            return self.slice(0, len(self))
+        # the median interval's rate, to a thousandth (1/30 s of intervals gives 30, not 30.000000000000007)
+        rate = round(1.0 / float(np.median(np.diff(t))), 3) if fps is None else fps
+        _check_rate(rate)
+        out = self._sampled(t - t[0], float(rate))
+        out.meta["retimed"] = {"frames": len(t), "span_s": float(t[-1] - t[0])}
+        return out
+
+    def _sampled(self, src_t: np.ndarray, fps: float) -> LandmarkSequence:
+        """Frames k / fps over ``src_t``'s span from frames taken at ``src_t`` (from 0)."""
+        n = len(src_t)
+        dst = np.arange(int(np.floor(src_t[-1] * fps + 1e-9)) + 1) / fps
+        i0 = np.clip(np.searchsorted(src_t, dst + 1e-9, side="right") - 1, 0, n - 1)
         i1 = np.clip(i0 + 1, 0, n - 1)
-        u = np.clip(x - i0, 0.0, 1.0)
-        near = np.where(u >= 0.5, i1, i0)
+        gap = src_t[i1] - src_t[i0]
+        u = np.where(gap > 0, (dst - src_t[i0]) / np.where(gap > 0, gap, 1.0), 0.0)
+        u = np.where(np.abs(dst - src_t[i0]) <= 1e-9, 0.0, np.clip(u, 0.0, 1.0))  # on a frame
+        near = np.where(u >= 0.5 - 1e-9, i1, i0)  # a tie (halfway) goes to the later frame
         both = self.present[i0] & self.present[i1]  # (K, 2)
 
         def blend(arr: np.ndarray) -> np.ndarray:
@@ -197,9 +234,9 @@ class LandmarkSequence:
             w = u[:, None, None]
             pose = ((1 - w) * self.pose[i0] + w * self.pose[i1]).astype(np.float32)
         return LandmarkSequence(blend(self.landmarks), present, blend(self.score),
-                                None if self.world is None else blend(self.world), float(fps),
-                                self.source, self.extractor, self.image_size,
-                                {**self.meta, "resampled_from_fps": self.fps}, pose)
+                                None if self.world is None else blend(self.world), fps,
+                                self.source, self.extractor, self.image_size, dict(self.meta),
+                                pose)
 
     def hand_counts(self) -> dict[str, int]:
         """Frames with 0, 1 and 2 hands (the extraction summary's numbers)."""
