@@ -109,3 +109,23 @@ def test_run_carries_out_a_command_signed_in_a_variable_rate_video(tmp_path):
     assert rep["instruction_correct"] and rep["success"], rep
     assert rep["frames"] >= len(st.frames) - 2  # grid steps: the 15 fps part filled in
     assert out.stat().st_size > 0
+
+
+def test_demo_and_run_read_a_folder_at_the_rate_fps_gives(tmp_path):
+    """--fps on demo/run reaches the source: an image folder of a 15 fps recording is read at
+    15 fps (frames 1/15 s apart), not the folder default of 30."""
+    import numpy as np
+
+    from signvla.app.demo import DemoConfig, _frames_for
+
+    cv2 = pytest.importorskip("cv2", reason="opencv (the 'vision' extra) writes the images")
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(4):
+        cv2.imwrite(str(folder / f"f{i}.png"), np.full((24, 32, 3), 40 * i, np.uint8))
+    for fps, want in ((None, 30.0), (15.0, 15.0)):
+        src, rate, size, truth = _frames_for(DemoConfig(source=str(folder), fps=fps), tmp_path)
+        assert rate == want and size == (32, 24) and truth is None
+        assert [f.t for f in src] == pytest.approx([i / want for i in range(4)])
+    with pytest.raises(ValueError, match="DemoConfig.fps must be in 1..240"):
+        DemoConfig(source=str(folder), fps=0)

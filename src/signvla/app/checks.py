@@ -14,6 +14,28 @@ from pathlib import Path
 from signvla.errors import InputError
 from signvla.recognition.predict import DEFAULT_CHECKPOINT, checkpoint_help
 
+#: what ``--fps`` means on every command that reads a recorded source
+FPS_HELP = ("the frame rate of a file whose own is missing or wrong (an image folder is read as "
+            "30 fps, a video by its frames' timestamps, a landmark file by the rate it stores); "
+            "not for a webcam, whose frames carry their capture times. Frames reach the model on "
+            "its 30 Hz grid either way")
+
+
+def check_fps(fps: float | None, source: str) -> None:
+    """``--fps`` is a plausible rate, for a source that can be told one."""
+    if fps is None:
+        return
+    from signvla.sources import is_webcam
+
+    if not 1 <= fps <= 240:
+        raise InputError(f"--fps {fps:g}: a frame rate must lie in 1..240")
+    if is_webcam(source):
+        raise InputError(f"--fps is for files; {source}'s frames carry their capture times "
+                         f"(leave --fps off)")
+    if source == "synthetic":
+        raise InputError("--fps is for a video or image-folder --source; the synthetic signer "
+                         "is rendered at 30 fps (leave --fps off)")
+
 
 def scene_suites() -> tuple[str, ...]:
     """Suites the sign side can command: a simulator suite with a language scene of the same
@@ -118,4 +140,5 @@ def check_app_names(*, suite: str | None = None, task: int | None = None,
 
 
 __all__ = ["DEFAULT_CHECKPOINT", "check_app_names", "check_dir_out", "checkpoint_help", "check_file_out", "check_preset",
-           "check_scene", "check_scene_suite", "check_source", "scene_suites"]
+           "check_fps", "check_scene", "check_scene_suite", "check_source", "scene_suites",
+           "FPS_HELP"]

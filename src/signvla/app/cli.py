@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 
+from signvla.app.checks import FPS_HELP
 from signvla.recognition.handedness import LEFT_HANDED_HELP
 from signvla.recognition.predict import DEFAULT_CHECKPOINT, checkpoint_help
 
@@ -77,6 +78,7 @@ def add_demo_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help=checkpoint_help())
     p.add_argument("--source", default="synthetic",
                    help="'synthetic' (rendered signer) or a video file / image folder")
+    p.add_argument("--fps", type=float, default=None, help=FPS_HELP)
     p.add_argument("--signer", type=int, default=100, help="synthetic signer id (>= 100: never seen in training)")
     p.add_argument("--seed", type=int, default=0, help="synthetic signer seed")
     p.add_argument("--init-state", type=int, default=None,
@@ -90,15 +92,16 @@ def add_demo_args(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> dict:
-    from signvla.app.checks import check_dir_out
+    from signvla.app.checks import check_dir_out, check_fps
     from signvla.app.demo import DemoConfig, run_demo
     from signvla.console import info
 
     check_dir_out("--out", args.out, "demo.mp4")
+    check_fps(args.fps, args.source)
     suite, policy = resolve_demo_suite(args.suite, args.policy)
     cfg = DemoConfig(command=args.command, confirm_sign=args.confirm_sign, suite=suite,
                      task_id=args.task, policy=policy, checkpoint=args.checkpoint,
-                     source=args.source, signer=args.signer, seed=args.seed,
+                     source=args.source, fps=args.fps, signer=args.signer, seed=args.seed,
                      init_state=args.init_state, out=args.out, view_size=args.view_size,
                      max_steps=args.max_steps, quiet=args.quiet)
     r = run_demo(cfg)
@@ -116,6 +119,7 @@ def cmd_demo(args: argparse.Namespace) -> dict:
 
 def add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--source", default="webcam:0", help="webcam:N, a video file or an image folder")
+    p.add_argument("--fps", type=float, default=None, help=FPS_HELP)
     p.add_argument("--policy", default="scripted", help=policy_help())
     p.add_argument("--suite", default="object", help=suite_help())
     p.add_argument("--task", type=int, default=DEFAULT_TASK,
@@ -135,10 +139,11 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> dict:
-    from signvla.app.checks import check_app_names, check_file_out
+    from signvla.app.checks import check_app_names, check_file_out, check_fps
     from signvla.app.live import run_live
 
     check_file_out("--out", args.out, (".mp4",))
+    check_fps(args.fps, args.source)
     check_app_names(suite=args.suite, task=args.task, policy=args.policy,
                     checkpoint=args.checkpoint, source=args.source)
     return run_live(args)

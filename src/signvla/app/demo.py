@@ -36,6 +36,9 @@ class DemoConfig:
     policy: str = "local"
     checkpoint: str = DEFAULT_CHECKPOINT  # recognizer: embedded name or checkpoint path
     source: str = "synthetic"  # "synthetic" (rendered signer) or a video file / folder / webcam:N
+    # frame rate of a video / image-folder source whose own is missing or wrong (None: its own:
+    # a video's timestamps, 30 fps for a folder)
+    fps: float | None = None
     signer: int = 100  # synthetic signer id (>= 100: never seen in training)
     seed: int = 0  # synthetic signer seed
     # fixed initial state of the task; None: 0, or for a shipped learned policy the first of the
@@ -61,6 +64,8 @@ class DemoConfig:
             raise ValueError(f"DemoConfig.init_state must be >= 0, got {self.init_state!r}")
         if not 64 <= self.view_size <= 1024:
             raise ValueError(f"DemoConfig.view_size must be in 64..1024, got {self.view_size!r}")
+        if self.fps is not None and not 1 <= self.fps <= 240:
+            raise ValueError(f"DemoConfig.fps must be in 1..240, got {self.fps!r}")
 
 
 #: seconds the final frame (SUCCESS or the failure) stays on screen at the end of the video
@@ -226,7 +231,7 @@ def _frames_for(cfg: DemoConfig, out: Path):
 
     # The source itself, read frame by frame as the run goes: a phone video decoded into a
     # list first would hold every frame in memory (a minute of 1080p: over 10 GB).
-    src = open_source(cfg.source)
+    src = open_source(cfg.source, fps=cfg.fps)
     return src, float(src.fps), tuple(src.size), None
 
 

@@ -30,7 +30,7 @@ def run_live(args: argparse.Namespace) -> dict[str, Any]:
         # --out is the MP4 file here too; the report and frames go beside it
         folder = (os.path.dirname(args.out) or ".") if args.out else "runs/run"
         cfg = DemoConfig(source=args.source, suite=args.suite, task_id=args.task,
-                         policy=args.policy, checkpoint=args.checkpoint,
+                         policy=args.policy, checkpoint=args.checkpoint, fps=args.fps,
                          confirm_sign="YES" if args.confirm == "yes" else "",
                          out=folder)
         r = run_demo(cfg)
@@ -39,7 +39,7 @@ def run_live(args: argparse.Namespace) -> dict[str, Any]:
             r["video"] = args.out
         return r
     cv2 = require("cv2")
-    src = open_source(args.source)
+    src = open_source(args.source, fps=args.fps)
     w, h = src.size
     pipeline = build_pipeline(args.checkpoint, args.suite, "live", args.confirm,
                               mirrored=args.mirrored, aspect=w / h if w and h else 1.0,

@@ -11,6 +11,7 @@ import os
 import sys
 import time
 
+from signvla.app.checks import FPS_HELP
 from signvla.console import info, to_json, warn
 from signvla.errors import InputError
 from signvla.landmarks.base import FrameLandmarks
@@ -43,11 +44,7 @@ def add_stream_args(p: argparse.ArgumentParser) -> None:
                    help="write the annotated video to this file (.mp4)")
     p.add_argument("--record-probs", default=None,
                    help="save the probability stream (.npz) for exact offline replay")
-    p.add_argument("--fps", type=float, default=None,
-                   help="the frame rate of a file whose own is missing or wrong (an image "
-                        "folder is read as 30 fps; a video by its frames' timestamps; a landmark "
-                        "file by the rate it stores); not for a webcam, whose frames carry their "
-                        "capture times. Frames reach the model on its 30 Hz grid either way")
+    p.add_argument("--fps", type=float, default=None, help=FPS_HELP)
     p.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
     p.add_argument("--sequential", action="store_true",
                    help="every stage on one thread, one frame after another (default: decoding "
@@ -161,20 +158,13 @@ def _stream_video(args: argparse.Namespace):
 
 
 def cmd_stream(args: argparse.Namespace) -> dict:
-    from signvla.app.checks import check_app_names, check_file_out, check_scene
+    from signvla.app.checks import check_app_names, check_file_out, check_fps, check_scene
     from signvla.app.pipeline import build_pipeline
 
     check_file_out("--out", args.out, (".mp4",))
     check_scene(args.scene)
     landmarks = is_landmark_input(args.source)
-    if args.fps is not None:
-        from signvla.sources import is_webcam
-
-        if not 1 <= args.fps <= 240:
-            raise InputError(f"--fps {args.fps:g}: a frame rate must lie in 1..240")
-        if is_webcam(args.source):
-            raise InputError(f"--fps is for files; {args.source}'s frames carry their capture "
-                             f"times (leave --fps off)")
+    check_fps(args.fps, args.source)
     if landmarks and args.out:
         raise InputError(f"--out writes the annotated video; {args.source} holds landmarks, no "
                          f"frames to draw on (leave --out off)")
