@@ -184,7 +184,12 @@ def extract_clip(source: FrameSource, extractor: LandmarkExtractor,
         world=np.stack(worlds) if worlds else None, fps=source.fps, source=source.name,
         extractor=extractor.name, image_size=source.size, meta=meta,
         pose=np.stack(poses) if poses else None)
-    return seq.retimed(times) if not evenly_spaced(times, source.fps) else seq
+    if evenly_spaced(times, source.fps):
+        return seq
+    try:
+        return seq.retimed(times)
+    except InputError:  # times no grid can come from (a median interval under 1 ms): as read
+        return seq
 
 
 def evenly_spaced(times, fps: float, tolerance: float = 0.25) -> bool:
