@@ -50,7 +50,7 @@ def test_video_file_source_reads_rgb_in_order(tmp_path):
     assert src.size == (48, 32) and src.fps == pytest.approx(12) and src.num_frames == 5
     frames = list(src)
     assert [f.index for f in frames] == [0, 1, 2, 3, 4]
-    assert [f.t for f in frames] == pytest.approx([i / 12 for i in range(5)])
+    assert [f.t for f in frames] == [i / 12 for i in range(5)]  # its timestamps, on the grid
     img = frames[0].image
     assert img.dtype == np.uint8 and img.shape == (32, 48, 3)
     assert img[:, -1, 0].mean() > 150 and img[:, -1, 2].mean() < 60  # RGB, not BGR

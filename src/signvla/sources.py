@@ -195,6 +195,8 @@ class VideoFileSource:
                     t = stamp - t0
                 else:  # no usable timestamp: one nominal interval on
                     t = t_prev + 1.0 / self.fps
+                if abs(t - i / self.fps) <= 1e-6:  # on the nominal grid: exactly there (a
+                    t = i / self.fps  # constant-rate file reads as index / fps, to the bit)
                 t_prev = t
             yield Frame(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), t, i)
             i += 1
