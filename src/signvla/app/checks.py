@@ -14,11 +14,11 @@ from pathlib import Path
 from signvla.errors import InputError
 from signvla.recognition.predict import DEFAULT_CHECKPOINT, checkpoint_help
 
-#: what ``--fps`` means on every command that reads a recorded source
+#: what ``--fps`` means on every command that reads a recorded source (``{extra}``: what else
+#: that command reads, e.g. stream's landmark files)
 FPS_HELP = ("the frame rate of a file whose own is missing or wrong (an image folder is read as "
-            "30 fps, a video by its frames' timestamps, a landmark file by the rate it stores); "
-            "not for a webcam, whose frames carry their capture times. Frames reach the model on "
-            "its 30 Hz grid either way")
+            "30 fps, a video by its frames' timestamps{extra}); not for a webcam, whose frames "
+            "carry their capture times. Frames reach the model on its 30 Hz grid either way")
 
 
 def check_fps(fps: float | None, source: str) -> None:

@@ -78,7 +78,7 @@ def add_demo_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help=checkpoint_help())
     p.add_argument("--source", default="synthetic",
                    help="'synthetic' (rendered signer) or a video file / image folder")
-    p.add_argument("--fps", type=float, default=None, help=FPS_HELP)
+    p.add_argument("--fps", type=float, default=None, help=FPS_HELP.format(extra=""))
     p.add_argument("--signer", type=int, default=100, help="synthetic signer id (>= 100: never seen in training)")
     p.add_argument("--seed", type=int, default=0, help="synthetic signer seed")
     p.add_argument("--init-state", type=int, default=None,
@@ -119,7 +119,7 @@ def cmd_demo(args: argparse.Namespace) -> dict:
 
 def add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--source", default="webcam:0", help="webcam:N, a video file or an image folder")
-    p.add_argument("--fps", type=float, default=None, help=FPS_HELP)
+    p.add_argument("--fps", type=float, default=None, help=FPS_HELP.format(extra=""))
     p.add_argument("--policy", default="scripted", help=policy_help())
     p.add_argument("--suite", default="object", help=suite_help())
     p.add_argument("--task", type=int, default=DEFAULT_TASK,

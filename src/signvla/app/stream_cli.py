@@ -44,7 +44,8 @@ def add_stream_args(p: argparse.ArgumentParser) -> None:
                    help="write the annotated video to this file (.mp4)")
     p.add_argument("--record-probs", default=None,
                    help="save the probability stream (.npz) for exact offline replay")
-    p.add_argument("--fps", type=float, default=None, help=FPS_HELP)
+    p.add_argument("--fps", type=float, default=None,
+                   help=FPS_HELP.format(extra=", a landmark file by the rate it stores"))
     p.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
     p.add_argument("--sequential", action="store_true",
                    help="every stage on one thread, one frame after another (default: decoding "
