@@ -15,8 +15,8 @@ swap bursts are counted in frames, so they are shorter in time at 60 fps and lon
 Scored: the confirmed instruction right, and never a wrong one.
 
 Why: the recognizer's 32-frame window and the buffer's run lengths and cooldown count frames
-at the 30 Hz every model here was trained at; a laptop webcam in dim light gives 15 fps, a
-phone 60 (docs/streaming.md, "Any frame rate").
+at 30 Hz, the synthetic signer's rate, at which the live model's training windows are cut; a
+laptop webcam in dim light gives 15 fps, a phone 60 (docs/streaming.md, "Any frame rate").
 
 A measurement probe, not a command: it imports only signvla's public names and is smoke-tested
 by tests/test_tools.py.
