@@ -308,3 +308,33 @@ def test_probability_stream_through_buffer_and_session_gives_the_instruction():
     events = session.feed_all([(c.gloss, c.t) for c in commits])
     assert isinstance(events[-1], InstructionConfirmed)
     assert events[-1].instruction == BUTTER
+
+
+STATES = ["", "PICK", "PICK B", "PICK BUTTER", "PICK BUTTER PUT IN BASKET",
+          "PICK BUTTER PUT IN BASKET YES", "PICK BUTTER PICK", "PICK A L", "OPEN"]
+
+
+@pytest.mark.parametrize("scene", ["object", "goal"])
+@pytest.mark.parametrize("prefix", STATES)
+def test_acts_on_is_what_feed_does_and_changes_nothing(scene, prefix):
+    """Exhaustive over the live vocabulary: ``acts_on(g)`` is True exactly when feeding ``g``
+    now gives an event other than Ignored / Rejected, and asking leaves the session as it was."""
+    import copy
+
+    from signvla.vocab import get_vocabulary
+
+    s = ControlSession(scene)
+    run(s, prefix)
+    t = 10.0
+    s.tick(t)
+    key, pending, waiting = s.state_key(), s.pending, s.waiting
+    for g in get_vocabulary("signs+idle").glosses:
+        answer = s.acts_on(g)
+        assert (s.state_key(), s.pending, s.waiting) == (key, pending, waiting)
+        trial = copy.deepcopy(s)
+        events = trial.feed(g, t)
+        acted = any(not isinstance(e, (Ignored, Rejected)) for e in events)
+        assert answer == acted, (prefix, g, events)
+    assert s.acts_on("STOP") and s.acts_on("PICK")
+    assert s.acts_on("YES") == (s.waiting is not None)
+    assert not s.acts_on("IDLE") and not s.acts_on("HELLO")

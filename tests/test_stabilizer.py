@@ -169,6 +169,7 @@ def test_bad_input_is_named():
     ({"window": 0}, "window"), ({"consecutive": 7}, "must not exceed"), ({"cooldown": -1}, "cooldown"),
     ({"threshold": 1.5}, "threshold"), ({"repeat": "twice"}, "after_break"),
     ({"smoothing": "median"}, "mean"), ({"default_fps": 0}, "default_fps"),
+    ({"unexpected_weight": 1.5}, "unexpected_weight"), ({"unexpected_weight": -0.1}, "unexpected_weight"),
 ])
 def test_config_validation_names_the_field(kw, msg):
     with pytest.raises(ValueError, match=msg):
@@ -334,3 +335,48 @@ def test_repeat_gap_boundary_is_exact(gap):
         second = back + 2  # the run of 3 ends here
         earliest = 2 + max(gap, cfg.cooldown) + 1
         assert got == ([2, second] if second >= earliest else [2]), (back, got)
+
+
+# ------------------------------------------------------------------ the grammar prior (expected=)
+
+# A at 0.55, B at 0.30, C at 0.10, IDLE at 0.05: A votes; with A unexpected B may.
+PRIOR_ROW = np.array([0.55, 0.30, 0.10, 0.05])
+ONLY_B = np.array([False, True, False, False])
+
+
+@pytest.mark.parametrize("weight,expected,vote", [
+    (1.0, ONLY_B, "A"),           # weight 1: the mask changes nothing
+    (0.5, None, "A"),             # no mask: no prior
+    (0.5, ONLY_B, None),          # B 0.30 / (0.30 + 0.05 + 0.5 * 0.65) = 0.44 < 0.5
+    (0.1, ONLY_B, "B"),           # 0.30 / 0.415 = 0.72
+    (0.0, ONLY_B, "B"),           # 0.30 / 0.35 = 0.86
+    (0.0, np.array([False, False, True, False]), "C"),   # 0.10 / 0.15 = 0.67
+    (0.0, np.zeros(4, bool), None),                     # only IDLE expected: IDLE wins
+])
+def test_unexpected_classes_are_down_weighted_and_renormalised(weight, expected, vote):
+    stab = BufferStabilizer(CLASSES, StabilizerConfig(unexpected_weight=weight))
+    got = [stab.push(PRIOR_ROW, expected=expected) for _ in range(3)]
+    assert [e.gloss if e else None for e in got] == [None, None, vote]
+    if vote == "B" and weight == 0.0:
+        assert got[-1].confidence == pytest.approx(0.30 / 0.35)
+
+
+def test_the_prior_never_takes_idle_away_and_leaves_an_all_unexpected_frame_alone():
+    stab = BufferStabilizer(CLASSES, StabilizerConfig(unexpected_weight=0.0))
+    row = np.array([0.2, 0.1, 0.1, 0.6])  # IDLE on top; IDLE is expected even when masked out
+    assert stab._reweight(row, np.zeros(4, bool)).tolist() == [0, 0, 0, 1]
+    no_idle = BufferStabilizer(("A", "B"), StabilizerConfig(unexpected_weight=0.0, idle_gloss=""))
+    assert no_idle._reweight(np.array([0.7, 0.3]), np.zeros(2, bool)).tolist() == [0.7, 0.3]
+    with pytest.raises(InputError, match="mask has shape"):
+        stab.push(row, expected=np.ones(3, bool))
+
+
+def test_a_mask_of_all_expected_classes_is_the_plain_buffer():
+    probs, t = _synthetic_stream(3, n_classes=6)
+    glosses = tuple(f"G{i}" for i in range(5)) + (IDLE,)
+    plain = BufferStabilizer(glosses, get_preset("live"))
+    prior = BufferStabilizer(glosses, get_preset("live", unexpected_weight=0.0))
+    everything = np.ones(len(glosses), bool)
+    a = [plain.push(p, tt) for p, tt in zip(probs, t, strict=True)]
+    b = [prior.push(p, tt, everything) for p, tt in zip(probs, t, strict=True)]
+    assert a == b and any(a)

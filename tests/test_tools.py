@@ -217,13 +217,38 @@ def test_score_real_streams_commits_synthetic_isolated_clips(tmp_path):
     lefty = json.loads(out.read_text())[0]["sets"][str(data)]
     assert sum(v["clips"] for v in lefty.values()) == 99
     assert sum(v["committed"] for v in lefty.values()) < sum(v["committed"] for v in per.values())
+    # the confirmation step: each test clip while a command waits for YES/NO and while it runs
+    probe_is_right = _tool("score_real_streams").probe_is_right
+    for weight in ("1", "0"):
+        r = subprocess.run([sys.executable, str(REPO / "tools" / "score_real_streams.py"),
+                            "--data", str(data), "--checkpoint", "signs", "--split", "test",
+                            "--confirm", "--unexpected-weight", weight, "--json", str(out)],
+                           capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr
+        [conf] = json.loads(out.read_text())
+        assert conf["unexpected_weight"] == float(weight) and "sets" not in conf
+        wait, run = conf["confirm"][str(data)]["wait"], conf["confirm"][str(data)]["exec"]
+        assert sum(v["clips"] for v in wait.values()) == sum(v["clips"] for v in run.values()) == n_test
+        assert wait["YES"]["confirmed"] == wait["YES"]["right"] >= 1
+        assert wait["NO"]["right"] >= 1 and wait["NO"]["confirmed"] == 0
+        assert run["STOP"]["stopped"] == run["STOP"]["right"] >= 1
+        assert all(v["stopped"] == 0 for g, v in run.items() if g != "STOP"), run
+        assert all(v["right"] <= v["clips"] for v in (*wait.values(), *run.values()))
+        assert "wait (weight" in r.stdout and "false confirmations" in r.stdout
+    assert probe_is_right("YES", "wait", {"confirmed": True, "discarded_by_no": False,
+                                          "discarded": False, "stopped": False})
+    assert not probe_is_right("S", "wait", {"confirmed": True, "discarded_by_no": False,
+                                            "discarded": False, "stopped": False})
+    assert not probe_is_right("PICK", "exec", {"confirmed": False, "discarded_by_no": False,
+                                               "discarded": True, "stopped": True})
     r = subprocess.run([sys.executable, str(REPO / "tools" / "score_real_streams.py"), "--data",
                         str(tmp_path / "none"), "--checkpoint", "signs"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "no splits.csv there" in r.stderr
     for bad, said in ((["--concat", "-1"], "--concat must be >= 0, got -1"),
                       (["--repeat-gap", "-2"], "--repeat-gap must be >= 0, got -2"),
-                      (["--split", "dev"], "invalid choice: 'dev'")):
+                      (["--split", "dev"], "invalid choice: 'dev'"),
+                      (["--unexpected-weight", "2"], "--unexpected-weight must be in [0, 1], got 2.0")):
         r = subprocess.run([sys.executable, str(REPO / "tools" / "score_real_streams.py"),
                             "--data", str(data), "--checkpoint", "signs", *bad],
                            capture_output=True, text=True, timeout=120)

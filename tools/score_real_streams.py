@@ -21,6 +21,13 @@ commit it (docs/training.md, "Real signers in the live stream"). Clips whose glo
 the checkpoint's vocabulary are left out. The data sets are the converted real sets of
 scripts/real_data.sh (never committed).
 
+With ``--confirm`` each clip is instead played while the session already holds a complete
+command (PICK BUTTER PUT IN BASKET, object scene): once while it waits for YES/NO (``wait``: a
+YES clip must confirm it, NO discard it, STOP stop; any other clip must do none of the three)
+and once while it runs (``exec``: a STOP clip must stop it, no other clip may). That is the
+step where a real signer's YES, NO or STOP decides what the robot does. ``--unexpected-weight W``
+turns on the buffer's grammar prior there (docs/streaming.md, "A grammar prior").
+
 A measurement probe, not a command (it imports only signvla's public names); smoke-tested by
 tests/test_tools.py.
 """
@@ -68,7 +75,8 @@ def joined(seqs, gaps, pad: int):
 
 def score(data: list[str], checkpoint: str, pad: int, left_handed: bool = False,
           split: str | None = None, concat: int = 0, seed: int = 0,
-          repeat_gap: int | None = None) -> dict:
+          repeat_gap: int | None = None, confirm: bool = False,
+          unexpected_weight: float = 1.0) -> dict:
     import random
 
     from signvla.data.dataset import SignDataset
@@ -80,8 +88,10 @@ def score(data: list[str], checkpoint: str, pad: int, left_handed: bool = False,
     from signvla.vocab import IDLE
 
     rec = load_recognizer(checkpoint, threads=1, left_handed=left_handed)
-    buffer = (get_preset("live") if repeat_gap is None
-              else get_preset("live", repeat_gap=repeat_gap))
+    overrides = {"unexpected_weight": unexpected_weight}
+    if repeat_gap is not None:
+        overrides["repeat_gap"] = repeat_gap
+    buffer = get_preset("live", **overrides)
 
     def commits(seq):
         pipe = SignPipeline(None, rec, buffer, ControlSession("object"),
@@ -89,6 +99,10 @@ def score(data: list[str], checkpoint: str, pad: int, left_handed: bool = False,
         pipe.process_sequence(seq)
         return [c.gloss for c in pipe.commits]
 
+    if confirm:
+        return {"checkpoint": checkpoint, "split": split, "repeat_gap": buffer.repeat_gap,
+                "unexpected_weight": unexpected_weight,
+                "confirm": _confirm_probes(data, rec, buffer, pad, split)}
     sets, cats = {}, {}
     for d in data:
         ds = SignDataset.open(d)
@@ -120,6 +134,62 @@ def score(data: list[str], checkpoint: str, pad: int, left_handed: bool = False,
             "sets": sets, "concatenated": cats}
 
 
+PROBE_COMMAND = ("PICK", "BUTTER", "PUT", "IN", "BASKET")
+
+
+def _outcome(events) -> dict[str, bool]:
+    from signvla.language.session import Discarded, InstructionConfirmed, Stop
+
+    return {"confirmed": any(isinstance(e, InstructionConfirmed) for e in events),
+            "discarded_by_no": any(isinstance(e, Discarded) and e.reason == "NO" for e in events),
+            "discarded": any(isinstance(e, Discarded) for e in events),
+            "stopped": any(isinstance(e, Stop) for e in events)}
+
+
+def probe_is_right(gloss: str, state: str, o: dict[str, bool]) -> bool:
+    """What the clip must do in the probe's state (see the module docstring)."""
+    if state == "exec":
+        return o["stopped"] == (gloss == "STOP")
+    if gloss == "YES":
+        return o["confirmed"] and not o["stopped"]
+    if gloss == "NO":
+        return o["discarded_by_no"] and not o["confirmed"]
+    if gloss == "STOP":
+        return o["stopped"]
+    return not (o["confirmed"] or o["discarded"] or o["stopped"])
+
+
+def _confirm_probes(data, rec, buffer, pad: int, split) -> dict:
+    from signvla.data.dataset import SignDataset
+    from signvla.language.session import ControlSession
+    from signvla.stream.live import SignPipeline
+
+    out: dict = {}
+    for d in data:
+        ds = SignDataset.open(d)
+        per: dict[str, dict[str, dict[str, int]]] = {"wait": {}, "exec": {}}
+        for s in ds.samples:
+            if s.gloss not in rec.vocab.glosses or (split is not None and s.split != split):
+                continue
+            seq = padded(ds.load(s), pad)
+            for state in ("wait", "exec"):
+                session = ControlSession("object")
+                session.feed_all([(g, -5.0) for g in PROBE_COMMAND])
+                if state == "exec":
+                    session.feed("YES", -4.0)
+                pipe = SignPipeline(None, rec, buffer, session, aspect=seq.aspect)
+                pipe.process_sequence(seq)
+                o = _outcome(pipe.events)
+                row = per[state].setdefault(s.gloss, {"clips": 0, "right": 0, "confirmed": 0,
+                                                      "discarded": 0, "stopped": 0})
+                row["clips"] += 1
+                row["right"] += probe_is_right(s.gloss, state, o)
+                for k in ("confirmed", "discarded", "stopped"):
+                    row[k] += o[k]
+        out[d] = per
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", action="append", required=True, metavar="DIR",
@@ -137,12 +207,20 @@ def main() -> int:
     ap.add_argument("--repeat-gap", type=int, metavar="STEPS",
                     help="the live buffer's repeat_gap for this run (default: the live "
                          "preset's), to compare buffers on the same clips")
+    ap.add_argument("--confirm", action="store_true",
+                    help="play each clip at the confirmation step instead: while a complete "
+                         "command waits for YES/NO, and while it runs (see above)")
+    ap.add_argument("--unexpected-weight", type=float, default=1.0, metavar="W",
+                    help="the buffer's grammar prior while a command waits, 0..1 (default 1: "
+                         "off, as shipped)")
     ap.add_argument("--json", metavar="FILE", help="also write the scores here")
     args = ap.parse_args()
     if args.pad < 0:
         ap.error(f"--pad must be >= 0, got {args.pad}")
     if args.concat < 0:
         ap.error(f"--concat must be >= 0, got {args.concat}")
+    if not 0.0 <= args.unexpected_weight <= 1.0:
+        ap.error(f"--unexpected-weight must be in [0, 1], got {args.unexpected_weight}")
     if args.repeat_gap is not None and args.repeat_gap < 0:
         ap.error(f"--repeat-gap must be >= 0, got {args.repeat_gap}")
     from pathlib import Path
@@ -154,16 +232,24 @@ def main() -> int:
     results = []
     for ck in args.checkpoint:
         res = score(args.data, ck, args.pad, args.left_handed, args.split, args.concat,
-                    args.seed, args.repeat_gap)
+                    args.seed, args.repeat_gap, args.confirm, args.unexpected_weight)
         results.append(res)
-        for d, per in res["sets"].items():
+        for d, per in res.get("confirm", {}).items():
+            for state, rows in per.items():
+                right = sum(r["right"] for r in rows.values())
+                n = sum(r["clips"] for r in rows.values())
+                false_yes = sum(r["confirmed"] for g, r in rows.items() if g != "YES")
+                cells = ", ".join(f"{g} {r['right']}/{r['clips']}" for g, r in sorted(rows.items()))
+                print(f"{ck} on {d}, {state} (weight {args.unexpected_weight:g}): right "
+                      f"{right}/{n}, false confirmations {false_yes} ({cells})", flush=True)
+        for d, per in res.get("sets", {}).items():
             cells = ", ".join(f"{g} {r['committed']}/{r['clips']}" for g, r in sorted(per.items()))
             n = sum(r["clips"] for r in per.values())
             hit = sum(r["committed"] for r in per.values())
             wrong = sum(r["wrong"] for r in per.values())
             print(f"{ck} on {d}: committed {hit}/{n}, a wrong commit in {wrong} ({cells})",
                   flush=True)
-            cat = res["concatenated"].get(d)
+            cat = res.get("concatenated", {}).get(d)
             if cat:
                 print(f"{ck} on {d}, {cat['streams']} concatenated streams: gloss error "
                       f"{100 * cat['gloss_error']:.1f} % ({cat['errors']} of {cat['glosses']}), "

@@ -39,6 +39,7 @@ Given a deterministic translator (the grammar), the session is a pure function o
 from __future__ import annotations
 
 from collections.abc import Sequence
+from copy import deepcopy
 from dataclasses import dataclass, field, replace
 
 from signvla.errors import InputError
@@ -243,7 +244,31 @@ class ControlSession:
     def feed(self, gloss: str, t: float) -> list:
         """One committed gloss at time ``t`` -> the events it causes (timeouts first)."""
         events = self.tick(t)
+        return self._apply(str(gloss).strip().upper(), t, events)
+
+    def acts_on(self, gloss: str) -> bool:
+        """Whether ``gloss``, committed now, would change anything: STOP and action signs
+        always; YES when a command is complete; NO when something is pending; any other sign
+        when it continues the pending sequence. Ignored glosses and those the grammar would
+        reject (clearing the sequence) do not. Nothing changes: the rules are run on a copy of
+        the state, so the answer is exactly what :meth:`feed` would do (timeouts aside)."""
         g = str(gloss).strip().upper()
+        if g == "STOP" or GLOSS_KIND.get(g) == GlossKind.ACTION:
+            return True
+        saved, self._s = self._s, deepcopy(self._s)
+        try:
+            events = self._apply(g, self._s.now if self._s.now is not None else 0.0, [])
+        finally:
+            self._s = saved
+        return any(not isinstance(e, (Ignored, Rejected)) for e in events)
+
+    def state_key(self) -> tuple:
+        """What :meth:`acts_on` depends on: equal keys give equal answers (a cache key)."""
+        s = self._s
+        return (tuple(s.pending), s.waiting is not None, s.current is not None,
+                tuple(s.restart) if s.restart is not None else None)
+
+    def _apply(self, g: str, t: float, events: list) -> list:
         s = self._s
         kind = GLOSS_KIND.get(g)
         if g == "STOP":

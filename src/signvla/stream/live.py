@@ -77,6 +77,8 @@ class SignPipeline:
         # (the web app's STOP): MediaPipe's graph must not be reset in the middle of a frame
         self._extract_lock = threading.Lock()
         self.last_run = None  # the latest :class:`~signvla.stream.pipelining.SignRun`
+        self._expected_key: tuple | None = None  # session state the cached mask belongs to
+        self._expected_mask: np.ndarray | None = None
 
     @property
     def last_probs(self) -> np.ndarray | None:
@@ -144,6 +146,27 @@ class SignPipeline:
                                 config, self.timer)
         return self.last_run
 
+    def expected(self) -> np.ndarray | None:
+        """Which classes the session would act on now (one bool per class), for the buffer's
+        grammar prior (``StabilizerConfig.unexpected_weight``), while a complete command waits
+        for YES / NO; ``None`` otherwise, without a session, or with the prior off.
+
+        Only the confirmation step: there the signs that can act are few (YES, NO, STOP, a new
+        action), and the prior read held-out real signers' YES 205 -> 258 and NO 230 -> 259
+        times (of 265 / 264). Everywhere (spelling included) it lifted letters past the
+        threshold and lost a validation command (docs/streaming.md, "A grammar prior")."""
+        sess = self.session
+        if sess is None or getattr(self.stabilizer.config, "unexpected_weight", 1.0) >= 1.0 \
+                or not hasattr(sess, "acts_on") or getattr(sess, "waiting", None) is None:
+            return None
+        key = (sess, sess.translator, sess.state_key())  # objects compared by identity first
+        old = self._expected_key
+        if (old is None or old[0] is not sess or old[1] is not sess.translator
+                or old[2] != key[2] or self._expected_mask is None):
+            self._expected_mask = np.array([sess.acts_on(g) for g in self.vocab.glosses], bool)
+            self._expected_key = key
+        return self._expected_mask
+
     def process_sequence(self, seq) -> list[StepOutput]:
         """Every frame of a :class:`~signvla.landmarks.sequence.LandmarkSequence` in order, at
         its own frame rate: how landmark streams are replayed offline (tests, evaluation)."""
@@ -168,7 +191,7 @@ class SignPipeline:
         commit, events = None, []
         with self.timer.stage("buffer"):
             if probs is not None:
-                commit = self.stabilizer.push(probs, t)
+                commit = self.stabilizer.push(probs, t, self.expected())
             if commit is not None:
                 # The buffer counts model steps; report the commit at the stream's frame number.
                 commit = replace(commit, frame=index)

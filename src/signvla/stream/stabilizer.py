@@ -22,7 +22,11 @@ with the parts the paper leaves open decided and made configurable:
   two), so neither a one-frame flicker to another class nor a confidence dip of the held sign
   itself commits it twice; ``"after_break"`` - any interruption re-arms it,
   a flicker included; ``"always"`` - a held sign re-commits every time the cooldown has elapsed
-  (key-repeat behaviour). A *different* gloss is never held back by this rule.
+  (key-repeat behaviour). A *different* gloss is never held back by this rule;
+* a **grammar prior** (``unexpected_weight`` < 1, off in every preset): ``push(probs, t,
+  expected)`` may mark which classes can have an effect now (the runtime asks the language
+  session); the others' probabilities are multiplied by the weight and the frame renormalised
+  before the vote. The buffer knows nothing of the grammar, only the mask.
 
 The buffer is a pure function of the pushed frames, so :func:`replay` of a recorded
 :class:`ProbabilityStream` gives exactly the commits of the online run.
@@ -73,6 +77,10 @@ class StabilizerConfig:
     smoothing: str = "none"  # "none": vote on each frame; "mean": vote on the window mean
     repeat_gap: int = 0  # frames after a commit in which the SAME gloss cannot commit again
     default_fps: float = 30.0  # frame rate used for timestamps when push() is given none
+    # prior weight of the classes the caller marks as unexpected now (push(expected=...): the
+    # language session's glosses that would be ignored or rejected); the frame's probabilities
+    # are reweighted and renormalised before the vote. 1 = no prior, 0 = never vote for them
+    unexpected_weight: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("window", "consecutive"):
@@ -96,6 +104,9 @@ class StabilizerConfig:
             raise ValueError(f"StabilizerConfig.repeat_gap must be an integer >= 0, got {self.repeat_gap!r}")
         if not (float(self.default_fps) > 0):
             raise ValueError(f"StabilizerConfig.default_fps must be > 0, got {self.default_fps!r}")
+        if not (0.0 <= float(self.unexpected_weight) <= 1.0):
+            raise ValueError(f"StabilizerConfig.unexpected_weight must be in [0, 1], got "
+                             f"{self.unexpected_weight!r}")
 
 
 PRESETS: dict[str, StabilizerConfig] = {
@@ -133,8 +144,11 @@ class Stabilizer(Protocol):
 
     glosses: tuple[str, ...]
 
-    def push(self, probs: np.ndarray, t: float | None = None) -> CommitEvent | None:
-        """Feed one frame's class probabilities; return the commit it completes, if any."""
+    def push(self, probs: np.ndarray, t: float | None = None,
+             expected: np.ndarray | None = None) -> CommitEvent | None:
+        """Feed one frame's class probabilities; return the commit it completes, if any.
+        ``expected`` (optional, one bool per class) marks the classes that can have an effect
+        now; a stabilizer may use it as a prior or ignore it."""
         ...
 
     def reset(self) -> None:
@@ -177,6 +191,23 @@ class BufferStabilizer:
     def frames_seen(self) -> int:
         return self._frame
 
+    def _reweight(self, p: np.ndarray, expected: np.ndarray) -> np.ndarray:
+        """The grammar prior: unexpected classes' probabilities times ``unexpected_weight``,
+        renormalised. IDLE is always expected (it never commits). Where every class with any
+        probability is unexpected the frame is left as it is (nothing to renormalise over)."""
+        m = np.asarray(expected, dtype=bool)
+        if m.shape != p.shape:
+            raise InputError(f"expected-class mask has shape {m.shape}; expected {p.shape}")
+        if self._idle is not None:
+            m = m.copy()
+            m[self._idle] = True
+        if m.all():
+            return p
+        w = np.where(m, 1.0, float(self.config.unexpected_weight))
+        q = p * w
+        total = float(q.sum())
+        return q / total if total > 0 else p
+
     def _vote(self, p: np.ndarray) -> tuple[int | None, float]:
         if self.config.smoothing == "mean":
             p = np.mean(np.stack(self._probs), axis=0)
@@ -186,7 +217,8 @@ class BufferStabilizer:
             return None, conf
         return c, conf
 
-    def push(self, probs: np.ndarray, t: float | None = None) -> CommitEvent | None:
+    def push(self, probs: np.ndarray, t: float | None = None,
+             expected: np.ndarray | None = None) -> CommitEvent | None:
         p = np.asarray(probs, dtype=np.float64)
         if p.shape != (len(self.glosses),):
             raise InputError(f"probabilities of frame {self._frame} have shape {p.shape}; "
@@ -195,6 +227,8 @@ class BufferStabilizer:
         if not np.all(np.isfinite(p)):
             raise InputError(f"probabilities of frame {self._frame} contain NaN or inf")
         cfg = self.config
+        if expected is not None and cfg.unexpected_weight < 1.0:
+            p = self._reweight(p, expected)
         frame = self._frame
         if t is None:
             t = frame / float(cfg.default_fps)
