@@ -335,6 +335,10 @@ def test_acts_on_is_what_feed_does_and_changes_nothing(scene, prefix):
         events = trial.feed(g, t)
         acted = any(not isinstance(e, (Ignored, Rejected)) for e in events)
         assert answer == acted, (prefix, g, events)
+    glosses = get_vocabulary("signs+idle").glosses
+    assert s.acting(glosses) == tuple(s.acts_on(g) for g in glosses)
+    s.feed("NO", t)  # the state changes: the cached answer must too
+    assert s.acting(glosses) == tuple(s.acts_on(g) for g in glosses)
     assert s.acts_on("STOP") and s.acts_on("PICK")
     assert s.acts_on("YES") == (s.waiting is not None)
     assert not s.acts_on("IDLE") and not s.acts_on("HELLO")

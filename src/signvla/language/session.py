@@ -193,6 +193,8 @@ class ControlSession:
                            else translator)
         self.config = config or CONTROL_PRESETS["confirm"]
         self._s = _State()
+        self._acting_key: tuple | None = None  # cache of acting()
+        self._acting: tuple[bool, ...] = ()
 
     # -- read-only views
     @property
@@ -263,10 +265,19 @@ class ControlSession:
         return any(not isinstance(e, (Ignored, Rejected)) for e in events)
 
     def state_key(self) -> tuple:
-        """What :meth:`acts_on` depends on: equal keys give equal answers (a cache key)."""
+        """What :meth:`acts_on` depends on: equal keys give equal answers."""
         s = self._s
         return (tuple(s.pending), s.waiting is not None, s.current is not None,
                 tuple(s.restart) if s.restart is not None else None)
+
+    def acting(self, glosses: Sequence[str]) -> tuple[bool, ...]:
+        """:meth:`acts_on` for each of ``glosses`` (a recognizer's classes), cached until the
+        state changes: what the buffer's grammar prior asks on every model step."""
+        key = (self.state_key(), tuple(glosses))
+        if self._acting_key != key:
+            self._acting = tuple(self.acts_on(g) for g in glosses)
+            self._acting_key = key
+        return self._acting
 
     def _apply(self, g: str, t: float, events: list) -> list:
         s = self._s

@@ -77,8 +77,6 @@ class SignPipeline:
         # (the web app's STOP): MediaPipe's graph must not be reset in the middle of a frame
         self._extract_lock = threading.Lock()
         self.last_run = None  # the latest :class:`~signvla.stream.pipelining.SignRun`
-        self._expected_key: tuple | None = None  # session state the cached mask belongs to
-        self._expected_mask: np.ndarray | None = None
 
     @property
     def last_probs(self) -> np.ndarray | None:
@@ -149,23 +147,18 @@ class SignPipeline:
     def expected(self) -> np.ndarray | None:
         """Which classes the session would act on now (one bool per class), for the buffer's
         grammar prior (``StabilizerConfig.unexpected_weight``), while a complete command waits
-        for YES / NO; ``None`` otherwise, without a session, or with the prior off.
+        for YES / NO; ``None`` otherwise, without a session, or with the prior off (the
+        session caches the answer until its state changes).
 
         Only the confirmation step: there the signs that can act are few (YES, NO, STOP, a new
         action), and the prior read held-out real signers' YES 205 -> 258 and NO 230 -> 259
         times (of 265 / 264). Everywhere (spelling included) it lifted letters past the
         threshold and lost a validation command (docs/streaming.md, "A grammar prior")."""
         sess = self.session
-        if sess is None or getattr(self.stabilizer.config, "unexpected_weight", 1.0) >= 1.0 \
-                or not hasattr(sess, "acts_on") or getattr(sess, "waiting", None) is None:
+        if sess is None or self.stabilizer.config.unexpected_weight >= 1.0 \
+                or not hasattr(sess, "acting") or sess.waiting is None:
             return None
-        key = (sess, sess.translator, sess.state_key())  # objects compared by identity first
-        old = self._expected_key
-        if (old is None or old[0] is not sess or old[1] is not sess.translator
-                or old[2] != key[2] or self._expected_mask is None):
-            self._expected_mask = np.array([sess.acts_on(g) for g in self.vocab.glosses], bool)
-            self._expected_key = key
-        return self._expected_mask
+        return np.array(sess.acting(self.vocab.glosses), bool)
 
     def process_sequence(self, seq) -> list[StepOutput]:
         """Every frame of a :class:`~signvla.landmarks.sequence.LandmarkSequence` in order, at

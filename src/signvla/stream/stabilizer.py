@@ -346,14 +346,15 @@ class RecordingStabilizer:
         self._probs: list[np.ndarray] = []
         self._t: list[float] = []
 
-    def push(self, probs: np.ndarray, t: float | None = None) -> CommitEvent | None:
+    def push(self, probs: np.ndarray, t: float | None = None,
+             expected: np.ndarray | None = None) -> CommitEvent | None:
         n = len(self._probs)
         if t is None:
             cfg = getattr(self.inner, "config", None)
             t = n / float(getattr(cfg, "default_fps", 30.0))
         # Record the float32 values the stream file will hold, so replay sees identical input.
         p32 = np.asarray(probs, dtype=np.float32)
-        event = self.inner.push(p32, t)
+        event = self.inner.push(p32, t, expected)  # (the mask is not recorded: replay has none)
         self._probs.append(p32.copy())
         self._t.append(float(t))
         return event
