@@ -17,6 +17,7 @@ import textwrap
 from collections.abc import Sequence
 
 from signvla import __version__
+from signvla.argtypes import finite_float
 from signvla.console import emit, info, set_quiet
 from signvla.errors import InputError, SignVLAError
 
@@ -61,10 +62,73 @@ class UsageError(InputError):
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse, but a mistake raises :class:`UsageError` (subparsers inherit the class)."""
+    """argparse, but a mistake raises :class:`UsageError` (subparsers inherit the class), and
+    every ``type=float`` flag is a :func:`finite_float`."""
 
     def error(self, message: str):  # type: ignore[override]
         raise UsageError(f"{message} (see '{self.prog} --help')")
+
+    def add_argument(self, *args, **kwargs):
+        if kwargs.get("type") is float:
+            kwargs["type"] = finite_float
+        return super().add_argument(*args, **kwargs)
+
+
+# Flags that name where a command writes, by argparse dest; "meta" = a file when the flag's
+# metavar is FILE or CKPT, else a folder (--out DIR, and the --out of synth, dataset, pose, ...).
+_OUTPUT_FLAGS = {"out": "meta", "report": "dir", "record_probs": "file", "video": "dir",
+                 "dir": "dir", "port_file": "file", "work": "dir"}
+
+
+def _chosen_actions(parser: argparse.ArgumentParser, args: argparse.Namespace):
+    """The actions of the parser and of the subcommand the user chose (``sim eval``)."""
+    for a in parser._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            sub = a.choices.get(getattr(args, a.dest, None) or "")
+            if sub is not None:
+                yield from _chosen_actions(sub, args)
+        else:
+            yield a
+
+
+def check_outputs(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Every output flag of the command is checked before it runs (signvla.files
+    .check_writable): a job must not train or roll out for minutes and then fail to save."""
+    from signvla.files import check_writable
+
+    for a in _chosen_actions(parser, args):
+        kind = _OUTPUT_FLAGS.get(a.dest)
+        value = getattr(args, a.dest, None)
+        if kind is None or not a.option_strings or not isinstance(value, (str, os.PathLike)):
+            continue
+        if kind == "meta":
+            kind = "file" if a.metavar in ("FILE", "CKPT") else "dir"
+        check_writable(a.option_strings[0], value, kind)
+
+
+def _config_mistake(exc: BaseException) -> str | None:
+    """The message of a user mistake that a command found by building its configuration: a
+    ``ValueError`` raised in a signvla dataclass's ``__post_init__`` (every config validates
+    there, naming the field and the bad value) or a registry's ``KeyError`` that lists the
+    choices. Anything else is a bug and keeps its traceback."""
+    if isinstance(exc, KeyError) and "choose one of" in str(exc):
+        return str(exc.args[0]) if exc.args else str(exc)
+    if not isinstance(exc, ValueError):
+        return None
+    frames = []
+    tb = exc.__traceback__
+    while tb is not None:
+        frames.append(tb.tb_frame)
+        tb = tb.tb_next
+
+    def ours(f) -> bool:
+        return f.f_globals.get("__name__", "").startswith("signvla.")
+
+    # raised in signvla code, inside a signvla config's __post_init__ (or a check it calls)
+    if frames and ours(frames[-1]) and any(
+            f.f_code.co_name == "__post_init__" and ours(f) for f in frames):
+        return str(exc)
+    return None
 
 
 def _top_parser() -> argparse.ArgumentParser:
@@ -131,7 +195,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(name, f"not available: {exc}", wants_json, 3)
     try:
         args = parser.parse_args(argv[1:])
-    except UsageError as exc:
+        check_outputs(parser, args)
+    except (UsageError, InputError) as exc:
         return _fail(name, str(exc), wants_json, 2)
     set_quiet(getattr(args, "quiet", False))
     if getattr(args, "json", False):
@@ -153,6 +218,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.json:
             emit({"ok": False, "error": str(exc)})
         return 1
+    except (ValueError, KeyError) as exc:
+        message = _config_mistake(exc)
+        if message is None:
+            raise
+        return _fail(name, message, args.json, 2)
     code = 0
     if isinstance(result, dict):
         code = int(result.pop("_exit_code", 0))

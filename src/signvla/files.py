@@ -72,3 +72,34 @@ def atomic_write_json(path: str | os.PathLike, obj: Any, indent: int | None = 2)
     from signvla.console import to_json
 
     return atomic_write_text(path, to_json(obj, indent=indent) + "\n")
+
+
+def check_writable(flag: str, path: str | os.PathLike | None, kind: str = "file") -> None:
+    """Refuse, before any work, an output path the job could not write at its end: a file
+    flag given an existing folder, a folder flag given an existing file, a path below a file,
+    or a place where no file can be created (a read-only or virtual file system). Nothing is
+    created: a temporary file is made and removed in the nearest existing folder."""
+    from signvla.errors import InputError
+
+    if path is None or os.fspath(path) == "":
+        return
+    if kind not in ("file", "dir"):
+        raise ValueError(f"check_writable kind {kind!r}; choose one of: file, dir")
+    p = Path(path)
+    shown = os.fspath(path)
+    if kind == "file" and p.is_dir():
+        raise InputError(f"{flag} is a file: give a file name, got the folder {shown!r}")
+    if kind == "dir" and p.exists() and not p.is_dir():
+        raise InputError(f"{flag} is a folder: give a folder name, got the file {shown!r}")
+    here = p if (kind == "dir" and p.is_dir()) else p.parent
+    here = Path(os.path.abspath(here))
+    while not here.exists():
+        here = here.parent
+    if not here.is_dir():
+        raise InputError(f"{flag} {shown!r} cannot be created: {os.fspath(here)!r} is a file")
+    try:
+        with tempfile.TemporaryFile(dir=here):
+            pass
+    except OSError as exc:
+        raise InputError(f"{flag} {shown!r} cannot be written: {exc.strerror or exc} in "
+                         f"{os.fspath(here)!r}") from None

@@ -62,13 +62,16 @@ def check_scene(scene: str) -> str:
     return scene
 
 
-def check_preset(preset: str) -> str:
-    """A stability buffer preset name."""
+def check_preset(preset: str, threshold: float | None = None) -> str:
+    """A stability buffer preset name (and a ``--threshold`` override, which must be a
+    probability)."""
     from signvla.stream.stabilizer import PRESETS
 
     if preset not in PRESETS:
         raise InputError(f"unknown stabilizer preset {preset!r}; choose one of: "
                          f"{', '.join(PRESETS)}")
+    if threshold is not None and not 0.0 <= threshold <= 1.0:
+        raise InputError(f"--threshold is a probability in [0, 1], got {threshold!r}")
     return preset
 
 

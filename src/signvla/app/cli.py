@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 
 from signvla.app.checks import FPS_HELP
+from signvla.argtypes import float_above
 from signvla.recognition.handedness import LEFT_HANDED_HELP
 from signvla.recognition.predict import DEFAULT_CHECKPOINT, checkpoint_help
 
@@ -135,7 +136,7 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
                    help="write the side-by-side MP4 to this file (.mp4)")
     p.add_argument("--realtime", action="store_true",
                    help="threads and wall clock (default for webcams); else lockstep with the video")
-    p.add_argument("--max-seconds", type=float, default=None, help="stop after this long")
+    p.add_argument("--max-seconds", type=float_above(0), default=None, help="stop after this long")
 
 
 def cmd_run(args: argparse.Namespace) -> dict:

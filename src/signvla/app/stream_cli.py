@@ -12,6 +12,7 @@ import sys
 import time
 
 from signvla.app.checks import FPS_HELP
+from signvla.argtypes import int_at_least
 from signvla.console import info, to_json, warn
 from signvla.errors import InputError
 from signvla.landmarks.base import FrameLandmarks
@@ -31,14 +32,14 @@ def add_stream_args(p: argparse.ArgumentParser) -> None:
                    help="stability buffer preset: live (paper + no double commits; default), paper, responsive, strict")
     p.add_argument("--threshold", type=float, default=None,
                    help="override the buffer's confidence threshold")
-    p.add_argument("--stride", type=int, default=1, help="run the model every N frames")
+    p.add_argument("--stride", type=int_at_least(1), default=1, help="run the model every N frames")
     p.add_argument("--confirm", choices=("yes", "none"), default="yes",
                    help="'yes': commands wait for the YES sign; 'none': execute at once")
     p.add_argument("--mirrored", action="store_true",
                    help="the frames are selfie-mirrored (most webcam previews are not)")
     p.add_argument("--left-handed", action="store_true",
                    help=LEFT_HANDED_HELP)
-    p.add_argument("--top", type=int, default=3, help="probabilities shown per frame")
+    p.add_argument("--top", type=int_at_least(1), default=3, help="probabilities shown per frame")
     p.add_argument("--headless", action="store_true", help="no window (for servers)")
     p.add_argument("--out", default=None, metavar="FILE",
                    help="write the annotated video to this file (.mp4)")
@@ -46,7 +47,7 @@ def add_stream_args(p: argparse.ArgumentParser) -> None:
                    help="save the probability stream (.npz) for exact offline replay")
     p.add_argument("--fps", type=float, default=None,
                    help=FPS_HELP.format(extra=", a landmark file by the rate it stores"))
-    p.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
+    p.add_argument("--max-frames", type=int_at_least(1), default=None, help="stop after N frames")
     p.add_argument("--sequential", action="store_true",
                    help="every stage on one thread, one frame after another (default: decoding "
                         "and MediaPipe on threads of their own, overlapping the rest)")
@@ -159,11 +160,18 @@ def _stream_video(args: argparse.Namespace):
 
 
 def cmd_stream(args: argparse.Namespace) -> dict:
-    from signvla.app.checks import check_app_names, check_file_out, check_fps, check_scene
+    from signvla.app.checks import (
+        check_app_names,
+        check_file_out,
+        check_fps,
+        check_preset,
+        check_scene,
+    )
     from signvla.app.pipeline import build_pipeline
 
     check_file_out("--out", args.out, (".mp4",))
     check_scene(args.scene)
+    check_preset(args.preset, threshold=args.threshold)
     landmarks = is_landmark_input(args.source)
     check_fps(args.fps, args.source)
     if landmarks and args.out:

@@ -62,10 +62,14 @@ def cmd_dataset(args: argparse.Namespace) -> dict:
         from signvla.data.adapters import ADAPTERS
 
         raise InputError(f"unknown dataset kind {args.kind!r}; choose one of: {', '.join(ADAPTERS)}")
+    import math
+
     try:
         fractions = tuple(float(x) for x in args.fractions.split(","))
+        if not all(math.isfinite(f) and f >= 0 for f in fractions):
+            raise ValueError
     except ValueError:
-        raise InputError(f"--fractions must be three numbers like 0.64,0.16,0.20, got "
+        raise InputError(f"--fractions must be three numbers >= 0 like 0.64,0.16,0.20, got "
                          f"{args.fractions!r}") from None
     kw = {}
     if args.signer_pattern:

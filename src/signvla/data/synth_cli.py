@@ -13,6 +13,7 @@ import argparse
 import json
 from pathlib import Path
 
+from signvla.argtypes import float_in, int_at_least
 from signvla.console import info, progress
 from signvla.errors import InputError
 
@@ -32,7 +33,7 @@ def add_synth_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--vocab", default="commands", choices=list(VOCABULARIES),
                    help="which glosses to generate (default: the 33 command signs)")
-    p.add_argument("--signers", type=int, default=None,
+    p.add_argument("--signers", type=int_at_least(1), default=None,
                    help=f"number of synthetic signers (data set default {DEFAULT_SIGNERS}, "
                         f"giving 924/231/297 samples; render check default 2)")
     p.add_argument("--reps", type=int, default=DEFAULT_REPS, help="repetitions per gloss and signer")
@@ -57,9 +58,9 @@ def add_synth_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--y4m", action="store_true", help="with --stream --video: also write stream.y4m")
     p.add_argument("--check-render", action="store_true",
                    help="render the command lexicon and measure the real MediaPipe on it")
-    p.add_argument("--check-stride", type=int, default=1,
+    p.add_argument("--check-stride", type=int_at_least(1), default=1,
                    help="score every N-th frame in --check-render (all frames are still tracked)")
-    p.add_argument("--min-tracking-confidence", type=float, default=0.5, metavar="P",
+    p.add_argument("--min-tracking-confidence", type=float_in(0, 1), default=0.5, metavar="P",
                    help="MediaPipe's tracking threshold in --check-render (default 0.5, MediaPipe's "
                         "own default; SignVLA's extractor runs at 0.3)")
     p.add_argument("--camera-blur", action=argparse.BooleanOptionalAction, default=None,

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from signvla.argtypes import int_at_least
 from signvla.console import info, progress, warn
 from signvla.errors import InputError, SignVLAError
 from signvla.files import atomic_write_json
@@ -279,7 +280,7 @@ def add_extractor_args(p: argparse.ArgumentParser) -> None:
                    help="below this the detector runs again instead of tracking (default 0.3)")
     p.add_argument("--static-image-mode", action="store_true",
                    help="detect on every frame instead of tracking (slower; for unrelated images)")
-    p.add_argument("--max-frames", type=int, metavar="N",
+    p.add_argument("--max-frames", type=int_at_least(1), metavar="N",
                    help="stop a webcam recording after N frames")
     p.add_argument("--force", action="store_true", help="re-extract clips that are already done")
 
@@ -369,9 +370,9 @@ def add_pose_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("inputs", nargs="+", metavar="FILE",
                    help=".npz landmark files (-> .pose) or .pose files (-> .npz)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument("--width", type=int, default=0,
+    p.add_argument("--width", type=int_at_least(0), default=0,
                    help="image width for .npz files that do not record it (pose-format stores pixels)")
-    p.add_argument("--height", type=int, default=0, help="image height, as --width")
+    p.add_argument("--height", type=int_at_least(0), default=0, help="image height, as --width")
 
 
 def cmd_pose(args: argparse.Namespace) -> dict:

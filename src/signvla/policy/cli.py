@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from signvla.argtypes import float_above
 from signvla.console import info
 from signvla.errors import InputError
 from signvla.files import atomic_write_text
@@ -76,7 +77,7 @@ def add_serve_policy_args(p: argparse.ArgumentParser) -> None:
                    help="largest request accepted, in MiB (bigger ones get an error reply)")
     p.add_argument("--port-file", type=Path, default=None,
                    help="write the bound port here once listening (useful with --port 0)")
-    p.add_argument("--duration-s", type=float, default=None,
+    p.add_argument("--duration-s", type=float_above(0), default=None,
                    help="stop after this many seconds (default: until Ctrl-C / SIGTERM / kill)")
 
 

@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from signvla.argtypes import int_at_least
 from signvla.console import info, progress
 from signvla.errors import InputError
 from signvla.files import atomic_path
@@ -90,7 +91,7 @@ def add_env_subcommands(sub) -> list[argparse.ArgumentParser]:
                                     "assets with --in-package.")
     gi.add_argument("--suite", default="all", type=suite_list,
                     help="object, goal, a comma list, or all")
-    gi.add_argument("--num", type=int, default=None, help="states per task (default 50)")
+    gi.add_argument("--num", type=int_at_least(1), default=None, help="states per task (default 50)")
     gi.add_argument("--seed", type=int, default=None, help="layout seed (default: the stored one)")
     where = gi.add_mutually_exclusive_group(required=True)
     where.add_argument("--dir", metavar="DIR", default=None, help="output folder")
