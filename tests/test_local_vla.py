@@ -509,6 +509,17 @@ def test_train_policy_cli(demos, tmp_path, capsys):
     assert "unknown local VLA preset 'nope'" in capsys.readouterr().err
     assert cli.main(["train-policy", "--data", str(tmp_path / "none"), "--out", str(out)]) == 1
     assert "is not a LeRobot dataset" in capsys.readouterr().err
+    # --out naming a folder of something else (a data set) is refused, and the folder kept
+    other = tmp_path / "my_dataset"
+    (other / "landmarks").mkdir(parents=True)
+    (other / "splits.csv").write_text("Participant ID,Gloss\n")
+    assert cli.main(["train-policy", "--data", str(demos), "--out", str(other), "--preset", "tiny",
+                     "--epochs", "1", "--max-episodes", "4"]) == 1
+    assert "not a local VLA checkpoint" in capsys.readouterr().err
+    assert sorted(p.name for p in other.iterdir()) == ["landmarks", "splits.csv"]
+    with pytest.raises(InputError, match="not a local VLA checkpoint"):
+        modeling.save_checkpoint(other, None, None, {})  # the save itself refuses too
+    assert (other / "splits.csv").exists()
 
 
 @pytest.mark.sim

@@ -16,6 +16,7 @@ from signvla.errors import InputError
 from signvla.policy.lerobot import DemoEpisode
 from signvla.policy.local_vla.configuration import PRESETS, LocalVLAConfig, get_preset
 from signvla.policy.local_vla.data import GraspRotation, load_demos
+from signvla.policy.local_vla.modeling import check_checkpoint_out
 from signvla.policy.local_vla.train import train
 
 
@@ -65,6 +66,7 @@ def train_policy(args: argparse.Namespace, *, skip: Callable[[DemoEpisode], bool
     """``signvla train-policy``, given the simulator-side hooks by the caller (the rollout
     layer builds them from ``--match-expert-yaw`` and the preset's ``aux_rotation``)."""
     cfg = resolve_config(args)
+    check_checkpoint_out(args.out)
     if cfg.aux_rotation and grasp_rotation is None:
         raise InputError(f"preset {args.preset!r} needs grasp-rotation targets; pass a "
                          "grasp_rotation hook (signvla train-policy does)")

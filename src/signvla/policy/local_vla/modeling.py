@@ -134,6 +134,7 @@ def save_checkpoint(path: Path, model, optim, meta: dict[str, Any], raw=None) ->
 
     torch = require("torch")
     path = Path(path)
+    check_checkpoint_out(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
     old = path.with_name(path.name + ".old")
@@ -154,6 +155,21 @@ def save_checkpoint(path: Path, model, optim, meta: dict[str, Any], raw=None) ->
     os.replace(tmp, path)
     if old.exists():
         shutil.rmtree(old)
+
+
+def check_checkpoint_out(path: str | os.PathLike) -> None:
+    """A save replaces only what a save wrote: the folder (and its ``.old`` twin) must be
+    absent, empty, or a local VLA checkpoint (it holds ``config.json``). Anything else, a data
+    set or a file the user named by mistake, is refused, never deleted."""
+    for p in (Path(path), Path(path).with_name(Path(path).name + ".old")):
+        if not p.exists():
+            continue
+        if not p.is_dir():
+            raise InputError(f"{p} exists and is not a local VLA checkpoint folder; give --out a "
+                             "new folder or an earlier checkpoint of this training")
+        if any(p.iterdir()) and not (p / CONFIG_FILE).exists():
+            raise InputError(f"{p} is a folder that is not a local VLA checkpoint (no "
+                             f"{CONFIG_FILE}); it would be replaced: give --out a new folder")
 
 
 def resolve_checkpoint(path: str | os.PathLike) -> Path:
