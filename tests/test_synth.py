@@ -267,6 +267,20 @@ def test_dataset_is_signer_disjoint_and_resumes(tmp_path):
         generate_dataset(tmp_path / "ds", dataclasses.replace(cfg, seed=4))
 
 
+def test_a_bad_size_writes_nothing_and_a_run_that_made_no_clip_does_not_block_the_next(tmp_path):
+    from signvla.data.synth.dataset import SynthConfig, generate_dataset
+
+    with pytest.raises(InputError, match="--size 0x0"):
+        SynthConfig(signers=3, width=0, height=0)
+    assert not (tmp_path / "ds").exists()
+    # a run killed after writing its manifest and before its first clip: other settings may go on
+    (tmp_path / "ds").mkdir()
+    (tmp_path / "ds" / "synth.json").write_text(
+        '{"config": {"vocab": "commands", "signers": 3, "seed": 9}, "complete": false}')
+    res = generate_dataset(tmp_path / "ds", SynthConfig(signers=3, reps=1))
+    assert res["generated"] == res["samples"] == 3 * 33
+
+
 def test_lexicon_fingerprint_follows_the_files(tmp_path, monkeypatch):
     from signvla.data.synth import lexicon
 

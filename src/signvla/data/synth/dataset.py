@@ -57,6 +57,8 @@ class SynthConfig:
             raise InputError(f"--reps {self.reps} must be >= 1")
         if self.seed < 0:
             raise InputError(f"--seed {self.seed} must be >= 0")
+        if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
+            raise InputError(f"--size {self.width}x{self.height}: each side must be in 16..4096")
         object.__setattr__(self, "real_hands", tuple(str(d) for d in self.real_hands))
         if not 0.0 < self.real_hands_p <= 1.0:
             raise InputError(f"--real-hands-p {self.real_hands_p} must lie in (0, 1]")
@@ -118,6 +120,10 @@ def generate_dataset(out: str | os.PathLike, config: SynthConfig,
             raise InputError(f"{manifest} is corrupt ({exc}); remove it or pick another --out") from None
         old = meta.get("config", {})
         diff = {k: (old.get(k), v) for k, v in cfg.items() if old.get(k) != v}
+        if diff and not meta.get("complete") and not any(
+                p.is_file() for sub in ("landmarks", "videos") if (root / sub).is_dir()
+                for p in (root / sub).rglob("*")):
+            diff = {}  # a run that stopped before its first clip left nothing to keep
         if diff:
             raise InputError(f"{root} holds a synthetic data set made with other settings "
                              f"{ {k: a for k, (a, _) in diff.items()} }; use those settings to "
