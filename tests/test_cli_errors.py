@@ -241,3 +241,50 @@ def test_list_scenes_prints_the_signs_of_each_task(capsys):
     assert main(["translate", "--list-scenes"]) == 0
     err = capsys.readouterr().err
     assert "signs: PICK BUTTER PUT IN BASKET" in err and "signs: PICK K E T C H U P" in err
+
+
+def _corrupt_inputs(tmp: Path) -> list[tuple[str, list[str], list[str]]]:
+    """Files of random bytes (or empty) where a text or array file belongs."""
+    import numpy as np
+
+    junk = bytes(np.random.default_rng(0).integers(128, 256, 4096, dtype=np.uint8))
+    (tmp / "ds").mkdir()
+    (tmp / "ds" / "splits.csv").write_bytes(junk)
+    (tmp / "wl").mkdir()
+    (tmp / "wl" / "WLASL_v0.3.json").write_bytes(junk)
+    (tmp / "gi").mkdir()
+    (tmp / "gi" / "train.csv").write_bytes(junk)
+    (tmp / "ac" / "splits").mkdir(parents=True)
+    for sp in ("train", "val", "test"):
+        (tmp / "ac" / "splits" / f"{sp}.csv").write_bytes(junk)
+    (tmp / "ac" / "videos").mkdir()
+    (tmp / "map.json").write_bytes(junk)
+    (tmp / "empty.npy").write_bytes(b"")
+    take = tmp / "take" / "HELLO" / "0"
+    take.mkdir(parents=True)
+    for i in range(5):
+        np.save(take / f"{i}.npy", np.full(126, 0.5, np.float32))
+    (take / "5.npy").write_bytes(b"")
+    return [
+        ("splits-csv", ["evaluate", "--data", str(tmp / "ds"), "--checkpoint", "signs"],
+         ["splits.csv", "not a readable CSV"]),
+        ("wlasl-json", ["dataset", "wlasl", str(tmp / "wl"), "--out", str(tmp / "o1")],
+         ["WLASL_v0.3.json", "not valid JSON"]),
+        ("gislr-csv", ["dataset", "gislr", str(tmp / "gi"), "--out", str(tmp / "o2")],
+         ["train.csv", "not a readable CSV"]),
+        ("asl-citizen-csv", ["dataset", "asl-citizen", str(tmp / "ac"), "--out", str(tmp / "o3")],
+         [".csv", "not a readable CSV"]),
+        ("gloss-map", ["dataset", "folder", str(tmp / "take"), "--out", str(tmp / "o4"),
+                       "--gloss-map", str(tmp / "map.json")], ["map.json", "not a UTF-8 text file"]),
+        ("empty-npy", ["recognize", str(tmp / "empty.npy")], ["empty.npy", "cannot read"]),
+        ("npy-take-empty-frame", ["recognize", str(take)], ["5.npy", "cannot read"]),
+    ]
+
+
+@pytest.mark.parametrize("case", range(7))
+def test_a_corrupt_input_file_is_one_line_naming_it(case, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("SIGNVLA_NO_PROGRESS", "1")
+    name, argv, words = _corrupt_inputs(tmp_path)[case]
+    code = main([*argv, "--json"])
+    cap = capsys.readouterr()
+    _check(code, cap.out, cap.err, words, True)

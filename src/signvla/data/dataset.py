@@ -67,20 +67,23 @@ class SignDataset:
 
             raise InputError(f"{root} is not a SignVLA dataset: {path} not found "
                              f"{convert_hint(root)}")
-        with open(path, newline="", encoding="utf-8") as f:
-            reader = csv.DictReader(f)
-            need = {"Participant ID", "Gloss", "split"}
-            if reader.fieldnames is None or need - set(reader.fieldnames):
-                raise InputError(f"{path} lacks columns {sorted(need - set(reader.fieldnames or []))}")
-            samples = []
-            for i, row in enumerate(reader, start=2):
-                try:
-                    samples.append(Sample(
-                        participant=row["Participant ID"], video=row.get("Video file") or "",
-                        gloss=row["Gloss"], asl_lex=row.get("ASL-LEX Code") or "",
-                        split=row["split"], landmarks=row.get("Landmarks file") or ""))
-                except InputError as exc:
-                    raise InputError(f"{path} line {i}: {exc}") from None
+        try:
+            with open(path, newline="", encoding="utf-8") as f:
+                reader = csv.DictReader(f)
+                need = {"Participant ID", "Gloss", "split"}
+                if reader.fieldnames is None or need - set(reader.fieldnames):
+                    raise InputError(f"{path} lacks columns {sorted(need - set(reader.fieldnames or []))}")
+                samples = []
+                for i, row in enumerate(reader, start=2):
+                    try:
+                        samples.append(Sample(
+                            participant=row["Participant ID"], video=row.get("Video file") or "",
+                            gloss=row["Gloss"], asl_lex=row.get("ASL-LEX Code") or "",
+                            split=row["split"], landmarks=row.get("Landmarks file") or ""))
+                    except InputError as exc:
+                        raise InputError(f"{path} line {i}: {exc}") from None
+        except (UnicodeDecodeError, csv.Error) as exc:
+            raise InputError(f"{path} is not a readable CSV text file ({exc})") from None
         return cls(root, samples)
 
     def __len__(self) -> int:

@@ -297,7 +297,7 @@ def _npy_clip(p: Path, mirrored: bool, hand: str) -> LandmarkSequence:
 
     try:
         arr = np.load(p, allow_pickle=False)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError) as exc:  # EOFError: an empty file
         raise InputError(f"cannot read {p}: {exc}") from None
     if arr.ndim == 1 and arr.size in LAYOUTS:
         raise InputError(f"{p} is one frame's vector ({arr.size} values); pass its take folder "

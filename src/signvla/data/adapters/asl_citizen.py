@@ -31,14 +31,17 @@ def find_root(root: Path) -> Path:
 
 
 def read_split(path: Path) -> list[dict[str, str]]:
-    with open(path, newline="", encoding="utf-8-sig") as f:
-        reader = csv.DictReader(f)
-        cols = [c.strip() for c in (reader.fieldnames or [])]
-        missing = [c for c in COLUMNS if c not in cols]
-        if missing:
-            raise InputError(f"{path}: missing columns {missing} (has {cols}); expected ASL "
-                             f"Citizen's {', '.join(COLUMNS)}")
-        return [{k.strip(): (v or "").strip() for k, v in row.items() if k} for row in reader]
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            reader = csv.DictReader(f)
+            cols = [c.strip() for c in (reader.fieldnames or [])]
+            missing = [c for c in COLUMNS if c not in cols]
+            if missing:
+                raise InputError(f"{path}: missing columns {missing} (has {cols}); expected ASL "
+                                 f"Citizen's {', '.join(COLUMNS)}")
+            return [{k.strip(): (v or "").strip() for k, v in row.items() if k} for row in reader]
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"{path} is not a readable CSV text file ({exc})") from None
 
 
 def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:

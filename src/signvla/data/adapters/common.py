@@ -151,7 +151,10 @@ def load_gloss_map(path: str | os.PathLike | None) -> dict[str, str]:
     p = Path(path)
     if not p.is_file():
         raise InputError(f"gloss map not found: {p}")
-    text = p.read_text(encoding="utf-8")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"gloss map {p} is not a UTF-8 text file ({exc})") from None
     if p.suffix.lower() == ".json":
         try:
             d = json.loads(text)

@@ -79,12 +79,16 @@ def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:
         found = sorted(p.name for p in root.glob("*.csv")) if root.is_dir() else []
         raise InputError(f"{root} is not GISLR: {config.csv or 'train.csv'} not found"
                          f"{f' (csv files there: {found}; pass --csv NAME)' if found else ''}")
-    with open(csv_path, newline="", encoding="utf-8") as f:
-        reader = csv.DictReader(f)
-        missing = [c for c in CSV_COLUMNS if c not in (reader.fieldnames or [])]
-        if missing:
-            raise InputError(f"{csv_path}: missing columns {missing}; expected {', '.join(CSV_COLUMNS)}")
-        rows = list(reader)
+    try:
+        with open(csv_path, newline="", encoding="utf-8") as f:
+            reader = csv.DictReader(f)
+            missing = [c for c in CSV_COLUMNS if c not in (reader.fieldnames or [])]
+            if missing:
+                raise InputError(f"{csv_path}: missing columns {missing}; expected "
+                                 f"{', '.join(CSV_COLUMNS)}")
+            rows = list(reader)
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"{csv_path} is not a readable CSV text file ({exc})") from None
     mapper = GlossMapper(config)
     samples: list[Sample] = []
     failures, converted, reused = [], 0, 0

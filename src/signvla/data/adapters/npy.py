@@ -100,7 +100,7 @@ def read_npy_clip(files: list[Path], hand: str = "right", mirrored: bool = False
     for f in files:
         try:
             v = np.load(f, allow_pickle=False)
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, EOFError) as exc:  # EOFError: an empty file
             raise InputError(f"cannot read {f}: {exc}") from None
         vecs.append(np.asarray(v, np.float64).reshape(-1))
     if not vecs:

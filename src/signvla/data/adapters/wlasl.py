@@ -81,7 +81,7 @@ def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:
     base = path.parent
     try:
         entries = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: not valid JSON: {exc}") from None
     if not isinstance(entries, list):
         raise InputError(f"{path}: expected a list of gloss entries")
