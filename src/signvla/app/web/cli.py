@@ -113,9 +113,15 @@ def cmd_serve(args: argparse.Namespace) -> dict:
         if not is_loopback(config.host):
             warn(f"listening on {config.host}: anyone who can reach this port and has the token "
                  f"can drive the robot")
-        threading.Thread(target=app.load, name="signvla-load", daemon=True).start()
+        def load() -> None:
+            app.load()
+            if app.load_error is not None:  # nothing to serve: end here, not exit 0 on Ctrl-C
+                loop.call_soon_threadsafe(stop.set)
+
+        threading.Thread(target=load, name="signvla-load", daemon=True).start()
         await stop.wait()
-        info("stopping (Ctrl-C): closing the page and the robot")
+        info("stopping: the runtime failed to start" if app.load_error is not None
+             else "stopping (Ctrl-C): closing the page and the robot")
         with contextlib.suppress(asyncio.TimeoutError):
             await asyncio.wait_for(web.stop(), 10)
 
@@ -134,6 +140,8 @@ def cmd_serve(args: argparse.Namespace) -> dict:
                "error": app.load_error, "run": result}
     for line in summary_lines(summary):
         info(line)
+    if app.load_error is not None:
+        raise SignVLAError(f"the runtime failed to start: {app.load_error}")
     return summary
 
 
