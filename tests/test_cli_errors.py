@@ -125,6 +125,9 @@ MISTAKES = [
     ("config-image-size", ["sim", "eval", "--image-size", "0"], ["image_size", "16..1024", "0"]),
     ("config-view-size", ["demo", "--policy", "scripted", "--view-size", "0"],
      ["view_size", "64..1024", "0"]),
+    ("demo-max-steps", ["demo", "--policy", "scripted", "--max-steps", "0"], ["max_steps", "0"]),
+    ("recipe-init", ["recipe", "signs", "--smoke", "--init", "/nonexistent.pt"],
+     ["/nonexistent.pt"]),
 ]
 
 
@@ -301,3 +304,21 @@ def test_serve_whose_runtime_cannot_start_ends_with_the_error():
     assert "the runtime failed to start" in r.stderr and "init_state 1000" in r.stderr
     [obj] = [json.loads(ln) for ln in r.stdout.splitlines() if ln.strip()]
     assert obj["ok"] is False and "init_state 1000" in obj["error"]
+
+
+@pytest.mark.sim
+def test_demo_checks_the_checkpoint_and_the_init_state_before_rendering(tmp_path, capsys,
+                                                                       monkeypatch):
+    """An unreadable checkpoint or an init state the task lacks: one line, and nothing written
+    (no signer video rendered first)."""
+    monkeypatch.setenv("SIGNVLA_NO_PROGRESS", "1")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint" * 64)
+    out = tmp_path / "demo"
+    for extra, words in ((["--checkpoint", str(bad)], ["cannot read checkpoint", "bad.pt"]),
+                         (["--init-state", "1000"], ["--init-state 1000", "0..49"])):
+        code = main(["demo", "--policy", "scripted", "--suite", "object", "--out", str(out),
+                     *extra, "--json"])
+        cap = capsys.readouterr()
+        _check(code, cap.out, cap.err, words, True)
+        assert not out.exists()

@@ -176,5 +176,8 @@ def cmd_evaluate_e2e(args: argparse.Namespace) -> dict:
         from signvla.errors import InputError
 
         raise InputError(f"--episodes must be >= 1, got {args.episodes}")
+    from signvla.recognition.predict import load_recognizer
+
+    load_recognizer(args.checkpoint, threads=1)  # unreadable: say so before any episode renders
     return evaluate_e2e(args)
 

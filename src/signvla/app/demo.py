@@ -278,6 +278,7 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
     from signvla.app.scenario import command_task
     from signvla.app.video import VideoWriter
     from signvla.rollout.episode import sim_config_for
+    from signvla.recognition.predict import load_recognizer
     from signvla.rollout.policies import make_policy
     from signvla.sim.envs import make_env
 
@@ -287,24 +288,32 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
                     checkpoint=cfg.checkpoint, source=cfg.source, synthetic_ok=True)
     glosses = cfg.command.upper().split()
     task_id = cfg.task_id if cfg.task_id is not None else command_task(cfg.suite, glosses)
+    rcfg = RuntimeConfig(view_size=cfg.view_size, max_steps=cfg.max_steps)
+    # what can fail on a user's mistake (an unreadable checkpoint, an init state the task does
+    # not have) is loaded before the signer is rendered or the source opened
+    load_recognizer(cfg.checkpoint, threads=1)
+    policy = make_policy(cfg.policy)
+    env = make_env(cfg.suite, task_id, sim_config_for(policy.metadata))
+    init_state, init_why = demo_init_state(cfg.init_state, policy.metadata, task_id)
+    n_states = env.num_init_states
+    if not 0 <= init_state < n_states:
+        env.close()
+        raise InputError(f"--init-state {init_state}: task {task_id} of {cfg.suite!r} has "
+                         f"{n_states} init states (0..{n_states - 1})")
+    info(f"loaded the {cfg.checkpoint!r} recognizer, policy {cfg.policy!r} and suite "
+         f"{cfg.suite!r} task {task_id}")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     frames, fps, size, truth = _frames_for(cfg, out)
     total = len(frames) if isinstance(frames, list) else getattr(frames, "num_frames", None)
     if total == 0:
         raise InputError(f"source {cfg.source!r} gave no frames")
-    info(f"loading MediaPipe Hands, the {cfg.checkpoint!r} recognizer, policy {cfg.policy!r} "
-         f"and suite {cfg.suite!r} task {task_id}")
     pipeline = build_pipeline(cfg.checkpoint, cfg.suite, cfg.preset,
                               "yes" if cfg.confirm_sign else "none",
                               aspect=size[0] / size[1] if size[1] else 1.0)
-    policy = make_policy(cfg.policy)
-    env = make_env(cfg.suite, task_id, sim_config_for(policy.metadata))
     slot = InstructionSlot()
-    rcfg = RuntimeConfig(view_size=cfg.view_size, max_steps=cfg.max_steps)
     writer = VideoWriter(out / "demo.mp4", fps=rcfg.control_hz) if cfg.record_video else None
     label, described = policy_label(cfg.policy, policy.metadata, task_id)
-    init_state, init_why = demo_init_state(cfg.init_state, policy.metadata, task_id)
     comp = Compositor(writer, env, pipeline, label, env.task.instruction, cfg.view_size,
                       cfg.source == "synthetic", control_hz=rcfg.control_hz)
     controller = RobotController(env, policy, slot, rcfg,

@@ -610,6 +610,10 @@ def recipe_from_args(args: argparse.Namespace) -> EmbeddedRecipe | LiveRecipe:
         if wrong:
             raise InputError(f"{wrong[0]} applies to the commands and alphabet recipes, not "
                              f"{name!r}")
+        if args.init is not None:  # before any rendering: the fine-tune's start must load
+            from signvla.recognition.predict import load_recognizer
+
+            load_recognizer(args.init, threads=1)
         live = LiveRecipe()
         live = live.smoke() if args.smoke else live
         over = {**common, "lr": args.lr, "init": args.init, "domain_prior": args.domain_prior,
