@@ -277,8 +277,8 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
     from signvla.app.runtime import InstructionSlot, RobotController, RuntimeConfig, run_lockstep
     from signvla.app.scenario import command_task
     from signvla.app.video import VideoWriter
-    from signvla.rollout.episode import sim_config_for
     from signvla.recognition.predict import load_recognizer
+    from signvla.rollout.episode import sim_config_for
     from signvla.rollout.policies import make_policy
     from signvla.sim.envs import make_env
 
