@@ -197,3 +197,8 @@ def test_pose_cli_converts_both_ways(tmp_path):
     np.testing.assert_allclose(back.landmarks, seq.landmarks, atol=1e-6)
     (tmp_path / "bad.txt").write_text("x")
     assert main(["pose", str(tmp_path / "bad.txt"), "--out", str(tmp_path / "p")]) == 1
+    # converting back into the folder of the original never replaces it
+    original = (tmp_path / "a.npz").read_bytes()
+    assert main(["pose", str(tmp_path / "a.npz"), "--out", str(tmp_path)]) == 0
+    assert main(["pose", str(tmp_path / "a.pose"), "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "a.npz").read_bytes() == original

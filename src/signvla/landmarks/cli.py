@@ -379,27 +379,33 @@ def cmd_pose(args: argparse.Namespace) -> dict:
     from signvla.landmarks.pose_format import read_pose, write_pose
     from signvla.landmarks.sequence import LandmarkSequence
 
-    converted, failures = [], []
+    converted, failures, kept = [], [], []
     for f in args.inputs:
         p = Path(f)
         try:
+            if p.suffix not in (".pose", ".npz"):
+                raise InputError(f"{p}: expected a .npz or .pose file")
+            dst = args.out / (p.stem + (".npz" if p.suffix == ".pose" else ".pose"))
+            if dst.exists():
+                # never replaced: it may be the recording this file was made from (a .pose
+                # converted back next to its .npz), which holds more than the conversion
+                info(f"{p}: {dst} exists, kept (delete it to convert again)")
+                kept.append({"input": str(p), "output": str(dst)})
+                continue
             if p.suffix == ".pose":
-                dst = args.out / (p.stem + ".npz")
                 read_pose(p).save(dst)
-            elif p.suffix == ".npz":
-                dst = args.out / (p.stem + ".pose")
+            else:
                 seq = LandmarkSequence.load(p)
                 size = (args.width, args.height) if args.width and args.height else None
                 write_pose(seq, dst, image_size=size)
-            else:
-                raise InputError(f"{p}: expected a .npz or .pose file")
         except SignVLAError as exc:
             warn(str(exc))
             failures.append({"input": str(p), "reason": str(exc)})
             continue
         info(f"{p} -> {dst}")
         converted.append({"input": str(p), "output": str(dst)})
-    res: dict[str, Any] = {"ok": not failures, "converted": converted, "failures": failures}
+    res: dict[str, Any] = {"ok": not failures, "converted": converted, "kept": kept,
+                           "failures": failures}
     if failures:
         res["_exit_code"] = 1
     return res
