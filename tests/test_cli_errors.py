@@ -322,3 +322,14 @@ def test_demo_checks_the_checkpoint_and_the_init_state_before_rendering(tmp_path
         cap = capsys.readouterr()
         _check(code, cap.out, cap.err, words, True)
         assert not out.exists()
+
+
+def test_train_never_replaces_a_file_that_is_not_a_checkpoint(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("SIGNVLA_NO_PROGRESS", "1")
+    victim = tmp_path / "video.pt"
+    victim.write_bytes(b"\x00\x00\x00\x18ftypmp42" + bytes(64))
+    before = victim.read_bytes()
+    code = main(["train", "--data", "/nonexistent", "--out", str(victim), "--json"])
+    cap = capsys.readouterr()
+    _check(code, cap.out, cap.err, ["--out", "video.pt", "not a SignVLA checkpoint"], True)
+    assert victim.read_bytes() == before

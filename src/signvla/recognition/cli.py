@@ -102,10 +102,26 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
                    help="after training, evaluate on the test split and write the report here")
 
 
+def _check_replaceable(out: str) -> None:
+    """``--out`` may replace an earlier checkpoint, never another file (a video or a data file
+    named by mistake): that one is refused before training."""
+    from signvla.recognition.checkpoint import read_header
+
+    p = Path(out)
+    if not p.is_file():
+        return
+    try:
+        read_header(p)
+    except InputError:
+        raise InputError(f"--out {out} exists and is not a SignVLA checkpoint; it would be "
+                         f"replaced: give another --out") from None
+
+
 def cmd_train(args: argparse.Namespace) -> dict[str, Any]:
     from signvla.recognition.train import fit
 
     cfg = _config(args)
+    _check_replaceable(args.out)
     dss, vocab, sets, data_id = _load_data(args.data, args.vocab, cfg.augment.mirror_p > 0)
     info(f"training {cfg.model} on {len(sets['train'])} train / {len(sets['val'])} val clips, "
          f"vocabulary {vocab.name!r} ({len(vocab)} classes), preset {args.preset!r}")
