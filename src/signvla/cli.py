@@ -227,7 +227,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if isinstance(result, dict):
         code = int(result.pop("_exit_code", 0))
         if args.json:
-            emit(result)
+            # every command's object says whether it succeeded, first (some did not say it)
+            emit({"ok": result.pop("ok", code == 0), **result})
     return code
 
 
@@ -254,7 +255,8 @@ def _flag_rows(prog: str, parser: argparse.ArgumentParser) -> list[tuple[str, st
             default = ""
         else:
             d = a.default
-            d = ",".join(map(str, d)) if isinstance(d, (list, tuple)) else d
+            if isinstance(d, (list, tuple)):  # as it is typed: nargs lists are space-separated
+                d = (" " if a.nargs in ("+", "*") else ",").join(map(str, d))
             default = f"`{d}`"
         if isinstance(a.metavar, tuple):
             name = name.replace(str(a.metavar), " ".join(a.metavar))
@@ -278,7 +280,8 @@ def flag_table() -> str:
         "`python -m signvla.cli --flag-table > docs/cli.md`; a test checks that it is current).",
         "",
         "Every command also takes `--json` (one JSON object on stdout; every failure is",
-        '`{"ok": false, "error": ...}` and a non-zero exit) and `-q`/`--quiet`.',
+        '`{"ok": false, "error": ...}` and a non-zero exit; `stream --json` also writes one',
+        "JSON line per commit as it happens, before that object) and `-q`/`--quiet`.",
         "",
         "What the flags mean in every command that has them:",
         "",
