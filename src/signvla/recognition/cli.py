@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from signvla.argtypes import int_at_least
 from signvla.console import info, warn
 from signvla.errors import InputError
 from signvla.recognition.handedness import LEFT_HANDED_HELP
@@ -45,7 +46,7 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
                    help="bidirectional LSTM")
     g.add_argument("--dropout", type=float, help="dropout before the classifier")
     g.add_argument("--patience", type=int, help="early-stopping patience (epochs)")
-    g.add_argument("--seed", type=int, help="random seed (default 0)")
+    g.add_argument("--seed", type=int_at_least(0), help="random seed (default 0)")
     g.add_argument("--threads", type=int, help="torch CPU threads (default: torch's choice)")
     g.add_argument("--restart", action="store_true",
                    help="ignore an existing resume file / finished checkpoint and train anew")

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from signvla.argtypes import int_at_least
 from signvla.console import bar_factory, info
 from signvla.errors import InputError
 from signvla.policy.lerobot import DemoEpisode
@@ -28,7 +29,7 @@ def add_train_policy_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--epochs", type=int, default=None, help="override the preset's epochs")
     p.add_argument("--batch-size", type=int, default=None, help="override the preset's batch size")
     p.add_argument("--lr", type=float, default=None, help="override the preset's learning rate")
-    p.add_argument("--seed", type=int, default=None, help="override the preset's seed")
+    p.add_argument("--seed", type=int_at_least(0), default=None, help="override the preset's seed")
     p.add_argument("--ema-decay", type=float, default=None,
                    help="override the preset's weight moving average (0 = off, e.g. 0.999)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default 1)")
