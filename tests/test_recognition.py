@@ -467,6 +467,11 @@ def test_resume_after_interruption_equals_an_uninterrupted_run(toy_sets, tmp_pat
             on_epoch_end=kill_after_epoch_1)
     with pytest.raises(InputError, match="different run"):
         fit(sets["train"], sets["val"], vocab, cfg.with_overrides(seed=6), tmp_path / "x.pt")
+    # ... and a finished checkpoint of another run is not replaced by a resume either
+    before = (tmp_path / "cut.pt").read_bytes()
+    with pytest.raises(InputError, match="finished checkpoint of another run.*--restart"):
+        fit(sets["train"], sets["val"], vocab, cfg.with_overrides(seed=6), tmp_path / "cut.pt")
+    assert (tmp_path / "cut.pt").read_bytes() == before
 
 
 def test_fine_tuning_starts_from_the_given_checkpoint(toy_sets, tmp_path):

@@ -517,7 +517,7 @@ def train_live(recipe: LiveRecipe, out: str | Path, mp_dirs: list[Path] | None =
     if r.init:
         meta["fine_tuned_from"] = str(r.init)
     return fit(train, val, vocab, r.train_config(), out, data_id=r.data_id(len(mp_dirs)),
-               meta=meta, init=r.init)
+               meta=meta, init=r.init, replace_finished=True)
 
 
 def run_live(recipe: LiveRecipe, work: str | Path, out: str | Path) -> dict[str, Any]:

@@ -308,7 +308,8 @@ def build_domain_critic(in_dim: int, num_classes: int, n_domains: int, hidden: i
 def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, out: str | Path,
         data_id: str = "", meta: dict | None = None, resume: bool = True,
         on_epoch_end: Callable[[int, dict], None] | None = None,
-        spec: FeatureSpec = FEATURES_V1, init: str | Path | None = None) -> TrainResult:
+        spec: FeatureSpec = FEATURES_V1, init: str | Path | None = None,
+        replace_finished: bool = False) -> TrainResult:
     """Train on ``train``, early-stop on ``val``, write the best checkpoint to ``out``.
 
     ``init``: fine-tune: start from this checkpoint's weights and input normalisation (same
@@ -317,7 +318,9 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
 
     ``resume``: continue from ``out``'s resume file when one exists for this same run (same
     config, vocabulary and data), and skip training when ``out`` already holds the finished
-    run. With ``resume=False`` any old resume file is discarded."""
+    run. With ``resume=False`` any old resume file is discarded. A finished checkpoint of
+    another run at ``out`` is refused unless ``resume=False`` or ``replace_finished`` (a recipe
+    rebuilding the file it owns)."""
     torch = require("torch", purpose="training the recognizer")
     out = Path(out)
     if len(train) == 0:
@@ -365,6 +368,13 @@ def fit(train: ClipSet, val: ClipSet, vocab: Vocabulary, config: TrainConfig, ou
                  f"{head['metrics'].get('val_top1', float('nan')):.4f}); skipping "
                  f"(use --restart to train again)")
             return TrainResult(out, head["metrics"], skipped=True)
+        if head.get("run_fingerprint") and head.get("metrics", {}).get("finished") and \
+                not replace_finished:
+            # a finished model of another run is not replaced by a resume (as a resume file of
+            # another run is not resumed): training again is --restart's decision
+            raise InputError(f"{out} holds a finished checkpoint of another run (other config, "
+                             f"vocabulary or data); pass --restart to replace it, or another "
+                             f"--out")
 
     t_len = config.window
     c = len(vocab)
