@@ -202,6 +202,15 @@ def test_eval_harness_resumes_and_writes_video(tmp_path):
     res2 = evaluate(cfg)
     assert (tmp_path / "ev" / "episodes.jsonl").read_text().splitlines() == lines
     assert res2.suites[0].successes == 2
+    # a kill that cut the last row: that episode runs again and the file stays readable; a row
+    # recorded twice (two runs on one folder) counts once
+    log = tmp_path / "ev" / "episodes.jsonl"
+    log.write_text(lines[0] + "\n" + lines[0] + "\n" + lines[1][:40])
+    res3 = evaluate(cfg)
+    assert res3.suites[0].episodes == 2 and res3.suites[0].successes == 2
+    rows = [json.loads(x) for x in log.read_text().splitlines()]  # every line is JSON again
+    assert sorted(r["init_state"] for r in rows) == [0, 0, 1]
+    assert evaluate(cfg).suites[0].episodes == 2
     bad = EvalConfig(suites=("goal",), tasks=(2,), episodes=2, out_dir=str(tmp_path / "ev"), max_steps=5)
     with pytest.raises(Exception, match="different settings"):
         evaluate(bad)

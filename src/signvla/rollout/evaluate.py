@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from signvla.errors import InputError, SignVLAError
-from signvla.files import atomic_write_json
+from signvla.files import atomic_write_json, atomic_write_text
 from signvla.rollout.episode import run_episode, sim_config_for
 from signvla.rollout.policies import check_policy_name, check_policy_suite, make_policy
 from signvla.rollout.workers import PoolSpec, run_jobs
@@ -126,19 +126,36 @@ def _jobs(cfg: EvalConfig, done: set[tuple[str, int, int]]) -> list[tuple[EvalCo
 
 
 def _load_done(path: Path, cfg: EvalConfig) -> list[dict]:
+    """The episodes a previous run finished. A last line cut off by a kill is removed from the
+    file (its episode runs again, and the next row must not be glued onto it); an episode
+    recorded twice (two runs on one folder) counts once."""
     if not path.exists():
         return []
+    text = path.read_text()
+    lines = text.splitlines()
     rows = []
-    for i, line in enumerate(path.read_text().splitlines()):
+    for i, line in enumerate(lines):
         if not line.strip():
             continue
         try:
             rows.append(json.loads(line))
         except json.JSONDecodeError:
-            if i == len(path.read_text().splitlines()) - 1:
-                continue  # a line cut off by an interruption: that episode runs again
+            if i == len(lines) - 1:
+                cut = text.rfind("\n", 0, len(text) - 1 if text.endswith("\n") else len(text))
+                text = text[:cut + 1] if cut >= 0 else ""
+                atomic_write_text(path, text)
+                continue
             raise SignVLAError(f"{path} line {i + 1} is not JSON; delete it to start over") from None
-    keep = [r for r in rows if r.get("suite") in cfg.suites and r.get("init_state", 10**9) < cfg.episodes
+    if text and not text.endswith("\n"):
+        atomic_write_text(path, text + "\n")  # a complete last row without its newline
+    seen, unique = set(), []
+    for r in rows:
+        key = (r.get("suite"), r.get("task_id"), r.get("init_state"))
+        if key not in seen:
+            seen.add(key)
+            unique.append(r)
+    keep = [r for r in unique if r.get("suite") in cfg.suites
+            and r.get("init_state", 10**9) < cfg.episodes
             and (cfg.tasks is None or r.get("task_id") in cfg.tasks)]
     return keep
 
