@@ -71,6 +71,8 @@ def test_mediapipe_stream_files_become_labelled_windows(tmp_path):
     seq = LandmarkSequence(rng.random((80, 2, 21, 3)), np.ones((80, 2), bool),
                            meta={"segments": SEGS, "signer": 7})
     seq.save(tmp_path / "s" / "stream_000.npz")
+    # a write killed half-way leaves a hidden temporary beside it: never read as a stream
+    (tmp_path / "s" / ".stream_001.k3j9x2ab.npz").write_bytes(b"PK\x03\x04 cut off")
     cs = mediapipe_stream_clipset(vocab, [tmp_path / "s"], config=StreamWindowConfig(idle_stride=1))
     assert set(cs.glosses) == {"CUP", "BOX", IDLE} and cs.glosses.count("CUP") == 10
     assert {s.participant for s in cs.samples} == {"mp-7"}

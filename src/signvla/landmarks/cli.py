@@ -71,7 +71,8 @@ def plan_inputs(inputs: Iterable[str], out: Path) -> list[Job]:
             continue
         p = Path(s)
         if p.is_dir() and not _has_images(p):
-            vids = sorted(v for v in p.rglob("*") if v.is_file() and _is_video(v))
+            vids = sorted(v for v in p.rglob("*") if v.is_file() and _is_video(v)
+                          and not v.name.startswith("."))  # temporaries, macOS ._ files
             if not vids:
                 raise InputError(f"folder {p} holds neither images nor video files")
             for v in vids:

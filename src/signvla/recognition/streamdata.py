@@ -282,7 +282,8 @@ def mediapipe_stream_clipset(vocab: Vocabulary, folders: list, spec: FeatureSpec
     feats: list[np.ndarray] = []
     labels: list[int] = []
     samples: list[Sample] = []
-    paths = sorted(p for d in folders for p in Path(d).glob("*.npz"))
+    # hidden names are a killed write's temporaries (signvla.files.atomic_path), never streams
+    paths = sorted(p for d in folders for p in Path(d).glob("*.npz") if not p.name.startswith("."))
     if not paths:
         raise InputError(f"no stream landmark files (*.npz) in {', '.join(map(str, folders))}")
     for p in paths:

@@ -148,14 +148,15 @@ def frames_to_sequence(frames: np.ndarray, source: str, hand: str = "right",
 
 def take_files(folder: Path) -> list[Path]:
     """A take folder's per-frame files, in natural frame order (2.npy before 10.npy)."""
-    return sorted(Path(folder).glob("*.npy"), key=_natural)
+    return sorted((p for p in Path(folder).glob("*.npy") if not p.name.startswith(".")),
+                  key=_natural)  # hidden: temporaries, macOS ._ files
 
 
 def _clips(gloss_dir: Path, clip_frames: int) -> list[tuple[str, list[Path]]]:
     seq_dirs = sorted((d for d in gloss_dir.iterdir() if d.is_dir()), key=_natural)
     if seq_dirs:
         return [(d.name, take_files(d)) for d in seq_dirs]
-    flat = sorted(gloss_dir.glob("*.npy"), key=_natural)
+    flat = sorted((p for p in gloss_dir.glob("*.npy") if not p.name.startswith(".")), key=_natural)
     return [(f"{i // clip_frames:04d}", flat[i:i + clip_frames])
             for i in range(0, len(flat) - clip_frames + 1, clip_frames)]
 
