@@ -13,7 +13,7 @@ import itertools
 import os
 import time
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -210,11 +210,10 @@ def run_jobs(jobs: list[Job], config, workers: int = 1, force: bool = False) -> 
             if fbar is not None:
                 fbar.close()  # type: ignore[attr-defined]
     if remote:
-        import multiprocessing as mp
+        from signvla.procs import process_pool
 
         n = min(workers, len(remote))
-        with ProcessPoolExecutor(n, mp_context=mp.get_context("spawn"), initializer=_init_worker,
-                                 initargs=(config, True)) as pool:
+        with process_pool(n, _init_worker, (config, True)) as pool:
             futs = {pool.submit(run_job, jobs[i], None, name, True): i for i in remote}
             for f in as_completed(futs):
                 i = futs[f]

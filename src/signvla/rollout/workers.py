@@ -79,22 +79,6 @@ def _ray_init(spec: PoolSpec):
     return ray, True
 
 
-def _die_with_parent(parent: int, interval_s: float = 1.0) -> None:
-    """Process-pool initializer: a worker whose parent is gone (killed by a signal, the OOM killer
-    or a lost terminal) exits at once instead of finishing its jobs for nobody, holding the CPUs
-    a resumed run needs. A watcher thread, not PR_SET_PDEATHSIG: that fires when the *thread*
-    that started the worker ends, which a pool run from a worker thread would trip."""
-    import threading
-    import time
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(interval_s)
-        os._exit(3)
-
-    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
-
-
 def _call(fn: Callable[..., Any], *args: Any) -> Any:
     """What a Ray worker runs: ``fn`` travels by reference, so any importable callable works."""
     return fn(*args)
@@ -113,11 +97,11 @@ def run_jobs(fn: Callable[..., Any], jobs: Sequence[tuple], spec: PoolSpec,
             yield one(*job)
         return
     if spec.ray is None:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures import as_completed
 
-        with ProcessPoolExecutor(spec.workers, mp_context=mp.get_context("spawn"),
-                                 initializer=_die_with_parent, initargs=(os.getpid(),)) as ex:
+        from signvla.procs import process_pool
+
+        with process_pool(spec.workers) as ex:
             futs = [ex.submit(fn, *job) for job in jobs]
             for f in as_completed(futs):
                 yield f.result()
