@@ -333,3 +333,21 @@ def test_train_never_replaces_a_file_that_is_not_a_checkpoint(tmp_path, capsys, 
     cap = capsys.readouterr()
     _check(code, cap.out, cap.err, ["--out", "video.pt", "not a SignVLA checkpoint"], True)
     assert victim.read_bytes() == before
+
+
+def test_a_second_run_on_the_same_output_is_refused_at_once(tmp_path, capsys, monkeypatch):
+    """Two runs on one folder appended to one episode log (sim eval counted 6 of 3 episodes)
+    or lost each other's demos (sim collect): the second is refused, and the lock goes with
+    the first run."""
+    from signvla.files import output_lock
+
+    monkeypatch.setenv("SIGNVLA_NO_PROGRESS", "1")
+    out = tmp_path / "demos"
+    with output_lock(out, "--out"):
+        code = main(["sim", "collect", "--tasks", "0", "--episodes", "1", "--out", str(out),
+                     "--json"])
+        cap = capsys.readouterr()
+        _check(code, cap.out, cap.err, ["--out", "demos", "in use by another signvla run"], True)
+    assert not out.exists() and not list(tmp_path.iterdir())  # no lock file left behind
+    with output_lock(out, "--out"):  # free again once the first run is over
+        pass

@@ -10,6 +10,7 @@ stdout with ``--json``; human output always goes to stderr.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import sys
@@ -91,11 +92,12 @@ def _chosen_actions(parser: argparse.ArgumentParser, args: argparse.Namespace):
             yield a
 
 
-def check_outputs(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
-    """Every output flag of the command is checked before it runs (signvla.files
-    .check_writable): a job must not train or roll out for minutes and then fail to save."""
-    from signvla.files import check_writable
+# the outputs a run holds a lock on for its duration (signvla.files.output_lock)
+_LOCKED_FLAGS = ("out", "dir", "work")
 
+
+def _outputs(parser: argparse.ArgumentParser, args: argparse.Namespace):
+    """(flag, path, "file" | "dir", dest) for every output flag the command was given."""
     for a in _chosen_actions(parser, args):
         kind = _OUTPUT_FLAGS.get(a.dest)
         value = getattr(args, a.dest, None)
@@ -103,7 +105,26 @@ def check_outputs(parser: argparse.ArgumentParser, args: argparse.Namespace) -> 
             continue
         if kind == "meta":
             kind = "file" if a.metavar in ("FILE", "CKPT") else "dir"
-        check_writable(a.option_strings[0], value, kind)
+        yield a.option_strings[0], value, kind, a.dest
+
+
+def check_outputs(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Every output flag of the command is checked before it runs (signvla.files
+    .check_writable): a job must not train or roll out for minutes and then fail to save."""
+    from signvla.files import check_writable
+
+    for flag, value, kind, _ in _outputs(parser, args):
+        check_writable(flag, value, kind)
+
+
+def lock_outputs(parser: argparse.ArgumentParser, args: argparse.Namespace,
+                 stack: contextlib.ExitStack) -> None:
+    """Lock the command's main outputs for the run: a second run on them is refused."""
+    from signvla.files import output_lock
+
+    for flag, value, _kind, dest in _outputs(parser, args):
+        if dest in _LOCKED_FLAGS:
+            stack.enter_context(output_lock(value, flag))
 
 
 def _config_mistake(exc: BaseException) -> str | None:
@@ -202,7 +223,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if getattr(args, "json", False):
         os.environ.setdefault("SIGNVLA_NO_PROGRESS", "0")
     try:
-        result = run(args)
+        with contextlib.ExitStack() as locks:
+            lock_outputs(parser, args, locks)
+            result = run(args)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

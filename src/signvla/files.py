@@ -103,3 +103,33 @@ def check_writable(flag: str, path: str | os.PathLike | None, kind: str = "file"
     except OSError as exc:
         raise InputError(f"{flag} {shown!r} cannot be written: {exc.strerror or exc} in "
                          f"{os.fspath(here)!r}") from None
+
+
+@contextlib.contextmanager
+def output_lock(path: str | os.PathLike, flag: str) -> Iterator[None]:
+    """Hold an exclusive lock on an output (a folder or a file) for a run: a second run on the
+    same output is refused at once, instead of two runs appending to one log or one losing the
+    other's episodes. The lock is ``flock`` on a hidden ``.NAME.lock`` beside the output,
+    removed at the end, so nothing is created inside it and a killed run leaves no stale
+    lock (the kernel drops a dead process's locks)."""
+    import fcntl
+
+    from signvla.errors import InputError
+
+    p = Path(os.path.abspath(path))
+    p.parent.mkdir(parents=True, exist_ok=True)
+    lock = p.with_name(f".{p.name}.lock")
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError(f"{flag} {os.fspath(path)!r} is in use by another signvla run; "
+                             f"wait for it to end, or give another {flag}") from None
+        try:
+            yield
+        finally:
+            with contextlib.suppress(OSError):
+                os.unlink(lock)
+    finally:
+        os.close(fd)
