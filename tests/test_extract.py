@@ -152,6 +152,28 @@ def test_extract_dataset_fills_the_landmarks_column(clips, tmp_path, capsys):
     assert (ds / "landmarks" / SUMMARY_NAME).is_file()
 
 
+def test_extract_dataset_of_a_synthetic_set_keeps_its_ground_truth(clips, tmp_path):
+    """A `signvla synth --video` set's landmarks/ is the signer's ground truth: MediaPipe's
+    readings go to mediapipe/ and the ground-truth files stay as they were."""
+    from signvla.data.extract import plan_dataset
+
+    ds = tmp_path / "syn"
+    (ds / "videos").mkdir(parents=True)
+    (ds / "landmarks").mkdir()
+    os.symlink(clips / "one.mp4", ds / "videos" / "one.mp4")
+    (ds / "landmarks" / "one.npz").write_bytes(b"ground truth")
+    (ds / "synth.json").write_text("{}")
+    with open(ds / "splits.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["Participant ID", "Video file", "Gloss", "ASL-LEX Code",
+                                          "split", "Landmarks file"])
+        w.writeheader()
+        w.writerow({"Participant ID": "synth-s000", "Video file": "videos/one.mp4", "Gloss": "CUP",
+                    "ASL-LEX Code": "", "split": "train", "Landmarks file": "landmarks/one.npz"})
+    jobs, _, out = plan_dataset(ds, None)
+    assert out == ds / "mediapipe" and jobs[0].output == str(ds / "mediapipe" / "one.npz")
+    assert (ds / "landmarks" / "one.npz").read_bytes() == b"ground truth"
+
+
 def test_usage_errors(tmp_path, capsys):
     assert main(["extract", "--json", "x.mp4"]) == 1  # no --out
     assert "--out DIR is required" in capsys.readouterr().err

@@ -30,7 +30,10 @@ from signvla.landmarks.cli import (
 def plan_dataset(root: Path, out: Path | None) -> tuple[list[Job], SignDataset, Path]:
     """Jobs for every sample of a dataset folder that has a video."""
     ds = SignDataset.open(root)
-    out = out or root / "landmarks"
+    if out is None:
+        # a synthetic set's landmarks/ holds the signer's ground truth: MediaPipe's readings of
+        # its videos go beside it, never over it (the recipes read both)
+        out = root / ("mediapipe" if (root / "synth.json").is_file() else "landmarks")
     jobs = []
     for s in ds.samples:
         if not s.video:
