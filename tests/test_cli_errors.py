@@ -351,3 +351,22 @@ def test_a_second_run_on_the_same_output_is_refused_at_once(tmp_path, capsys, mo
     assert not out.exists() and not list(tmp_path.iterdir())  # no lock file left behind
     with output_lock(out, "--out"):  # free again once the first run is over
         pass
+
+
+def test_an_output_folder_of_another_kind_is_refused(tmp_path, capsys, monkeypatch):
+    """Converting a corpus into a synthetic set's folder replaced its splits.csv; an episode
+    log or demos went into a data set's folder. Each is refused before any work."""
+    monkeypatch.setenv("SIGNVLA_NO_PROGRESS", "1")
+    syn = tmp_path / "syn"
+    syn.mkdir()
+    (syn / "synth.json").write_text("{}")
+    (syn / "splits.csv").write_text("Participant ID,Gloss,split\n")
+    for argv, words in (
+            (["dataset", "folder", str(tmp_path), "--out", str(syn)], ["synth.json", "of its own"]),
+            (["sim", "eval", "--tasks", "0", "--episodes", "1", "--out", str(syn)], ["splits.csv"]),
+            (["sim", "collect", "--tasks", "0", "--episodes", "1", "--out", str(syn)],
+             ["splits.csv"])):
+        code = main([*argv, "--json"])
+        cap = capsys.readouterr()
+        _check(code, cap.out, cap.err, words, True)
+    assert sorted(p.name for p in syn.iterdir()) == ["splits.csv", "synth.json"]
