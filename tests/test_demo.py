@@ -129,3 +129,36 @@ def test_demo_and_run_read_a_folder_at_the_rate_fps_gives(tmp_path):
         assert [f.t for f in src] == pytest.approx([i / want for i in range(4)])
     with pytest.raises(ValueError, match="DemoConfig.fps must be in 1..240"):
         DemoConfig(source=str(folder), fps=0)
+
+
+@pytest.mark.slow
+@pytest.mark.mediapipe
+@pytest.mark.sim
+def test_evaluate_e2e_resumes_a_finished_episode_and_reruns_a_changed_one(tmp_path):
+    """One task of the tabletop suite signed by held-out SYNTHETIC signer 100, the scripted
+    expert: the rerun keeps the finished episode (no second rendering), and a stored episode of
+    other settings is not taken for this one."""
+    from signvla.app.demo import DemoConfig
+    from signvla.app.e2e import _finished
+
+    out = tmp_path / "e2e"
+    argv = [sys.executable, "-m", "signvla.cli", "evaluate-e2e", "--suite", "object", "--tasks",
+            "6", "--episodes", "1", "--policy", "scripted", "--out", str(out), "--json"]
+    env = {"PYTHONPATH": str(REPO / "src"), "SIGNVLA_NO_PROGRESS": "1", "PATH": "/usr/bin:/bin",
+           "MUJOCO_GL": "egl", "HOME": str(tmp_path)}
+    first = subprocess.run(argv, capture_output=True, text=True, timeout=1200, env=env)
+    assert first.returncode == 0, first.stderr[-3000:]
+    a = json.loads(first.stdout)
+    assert a["total"] == 1 and a["instruction_correct"] == 1 and a["success"] == 1
+    again = subprocess.run(argv, capture_output=True, text=True, timeout=600, env=env)
+    assert again.returncode == 0, again.stderr[-3000:]
+    b = json.loads(again.stdout)
+    assert "finished before: kept" in again.stderr and "rendering" not in again.stderr
+    assert b["episodes"] == a["episodes"] and b["wall_s"] < a["wall_s"] / 5
+    cfg = DemoConfig(command=" ".join(a["episodes"][0]["expected"][:-1]), suite="object",
+                     task_id=6, policy="scripted", checkpoint="signs", signer=100, seed=0,
+                     init_state=0, out=str(out / "task6" / "ep0"))
+    assert _finished(cfg) is not None
+    from dataclasses import replace
+
+    assert _finished(replace(cfg, checkpoint="commands")) is None

@@ -1,6 +1,7 @@
 """Sign-conditioned evaluation: for each task, a signer video of its command drives the full
 pipeline. Recognition errors, wrong instructions and task failures are counted separately, so
-a failure is attributed to the stage that caused it."""
+a failure is attributed to the stage that caused it. Each finished episode is stored in its
+folder (``episode.json``), so a run that was stopped goes on where it was."""
 
 from __future__ import annotations
 
@@ -12,6 +13,25 @@ from typing import Any
 
 from signvla.console import info
 from signvla.files import atomic_write_text
+
+EPISODE_FILE = "episode.json"  # one finished episode's row, written last: a rerun resumes
+
+
+def _run_key(cfg) -> dict[str, Any]:
+    """What an episode's result depends on; a stored row is reused only for the same key."""
+    return {"command": cfg.command, "suite": cfg.suite, "task_id": cfg.task_id,
+            "policy": cfg.policy, "checkpoint": cfg.checkpoint, "signer": cfg.signer,
+            "seed": cfg.seed, "init_state": cfg.init_state}
+
+
+def _finished(cfg) -> dict[str, Any] | None:
+    """The row of an episode a previous run finished with the same settings, else None."""
+    path = Path(cfg.out) / EPISODE_FILE
+    try:
+        row = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return row if isinstance(row, dict) and row.get("run") == _run_key(cfg) else None
 
 
 def evaluate_e2e(args: argparse.Namespace) -> dict[str, Any]:
@@ -36,18 +56,25 @@ def evaluate_e2e(args: argparse.Namespace) -> dict[str, Any]:
                              signer=args.signer_base + ep, seed=ep, init_state=ep,
                              out=str(out / f"task{task_id}" / f"ep{ep}"), record_video=False,
                              pipelined=False)  # evaluation: the one-thread reference path
-            r = run_demo(cfg)
-            rec_ok = r["recognized_glosses"] == expected
-            instr_ok = bool(r["instruction_correct"])
-            n_rec += rec_ok
-            n_instr += instr_ok
-            n_ok += bool(r["success"])
-            episodes.append({"task_id": task_id, "episode": ep, "signer": cfg.signer,
-                             "expected": expected, "recognized": r["recognized_glosses"],
-                             "recognition_exact": rec_ok, "instruction": r["instruction"],
-                             "instruction_correct": instr_ok, "success": r["success"]})
-            info(f"task {task_id} ep {ep}: recognized {' '.join(r['recognized_glosses'])!r} "
-                 f"instruction ok={instr_ok} success={r['success']}")
+            row = _finished(cfg)
+            if row is None:
+                r = run_demo(cfg)
+                rec_ok = r["recognized_glosses"] == expected
+                row = {"task_id": task_id, "episode": ep, "signer": cfg.signer,
+                       "expected": expected, "recognized": r["recognized_glosses"],
+                       "recognition_exact": rec_ok, "instruction": r["instruction"],
+                       "instruction_correct": bool(r["instruction_correct"]),
+                       "success": r["success"], "run": _run_key(cfg)}
+                atomic_write_text(Path(cfg.out) / EPISODE_FILE, json.dumps(row, indent=1))
+                how = ""
+            else:
+                how = " (finished before: kept)"
+            n_rec += row["recognition_exact"]
+            n_instr += row["instruction_correct"]
+            n_ok += bool(row["success"])
+            episodes.append({k: v for k, v in row.items() if k != "run"})
+            info(f"task {task_id} ep {ep}: recognized {' '.join(row['recognized'])!r} "
+                 f"instruction ok={row['instruction_correct']} success={row['success']}{how}")
         rows.append({"task_id": task_id, "instruction": scene.task(task_id).instruction,
                      "signs": " ".join(expected), "episodes": args.episodes,
                      "recognition_exact": n_rec, "instruction_correct": n_instr,
