@@ -266,3 +266,8 @@ def test_partly_decodable_video_is_flagged_and_decoder_noise_stays_off(tmp_path)
     assert "[mpeg4 @" not in r.stderr and "header damaged" not in r.stderr
     seq = LandmarkSequence.load(tmp_path / "out" / "damaged.npz")
     assert len(seq) == p["frames"] and seq.meta["partial_decode"]["expected_frames"] == 60
+    # recognize reads the same file and says so too (it used to read half of it silently)
+    r = subprocess.run([sys.executable, "-m", "signvla.cli", "recognize", str(tmp_path / "damaged.mp4"),
+                        "--json"], capture_output=True, text=True, env=env, timeout=300)
+    assert "Traceback" not in r.stderr  # random pixels hold no hand: a clean "no hand" error
+    assert f"only {p['frames']} of its 60 frames could be decoded" in r.stderr

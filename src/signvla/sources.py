@@ -524,3 +524,13 @@ def open_source(spec: str | os.PathLike, fps: float | None = None,
 __all__ = ["ArraySource", "BackgroundIterator", "Frame", "FrameSource", "ImageFolderSource", "VideoFileSource",
            "WebcamSource", "IMAGE_EXTENSIONS", "VIDEO_EXTENSIONS", "is_webcam", "open_source",
            "prefetch", "quiet_stderr", "write_video"]
+
+
+def partial_decode(decoded: int, expected: int | None) -> dict | None:
+    """{"frames", "expected_frames"} when a video decoded to clearly fewer frames than its
+    container declares (a truncated or damaged file: the decoder stops early without an
+    error); None otherwise. The declared count is an estimate for some containers, so a
+    shortfall of up to 2 frames or 5 % is not flagged."""
+    if not expected or decoded >= expected - max(2, 0.05 * expected):
+        return None
+    return {"frames": int(decoded), "expected_frames": int(expected)}

@@ -126,7 +126,7 @@ def run_job(job: Job, extractor=None, expected_name: str = "", force: bool = Fal
             on_frame=None) -> dict:
     """Extract one clip (or skip it when done); never raises for a bad clip."""
     from signvla.landmarks.base import extract_clip
-    from signvla.sources import is_webcam, open_source
+    from signvla.sources import is_webcam, open_source, partial_decode
 
     extractor = extractor or _WORKER["extractor"]
     out = Path(job.output)
@@ -159,14 +159,6 @@ def run_job(job: Job, extractor=None, expected_name: str = "", force: bool = Fal
     return done
 
 
-def partial_decode(decoded: int, expected: int | None) -> dict | None:
-    """{"frames", "expected_frames"} when a video decoded to clearly fewer frames than its
-    container declares (a truncated or damaged file: the decoder stops early without an
-    error); None otherwise. The declared count is an estimate for some containers, so a
-    shortfall of up to 2 frames or 5 % is not flagged."""
-    if not expected or decoded >= expected - max(2, 0.05 * expected):
-        return None
-    return {"frames": int(decoded), "expected_frames": int(expected)}
 
 
 def run_jobs(jobs: list[Job], config, workers: int = 1, force: bool = False) -> list[dict]:

@@ -276,11 +276,16 @@ class LandmarkSequence:
         missing = {"landmarks", "present"} - d.keys()
         if missing:
             raise InputError(f"{path} is not a SignVLA landmark file (missing {sorted(missing)})")
-        return cls(
-            landmarks=d["landmarks"], present=d["present"], score=d.get("score"),
-            world=d.get("world"), fps=float(d.get("fps", 30.0)),
-            source=str(d.get("source", path.name)), extractor=str(d.get("extractor", "")),
-            image_size=tuple(int(v) for v in d.get("image_size", (0, 0))),
-            meta=json.loads(str(d["meta"])) if "meta" in d else {},
-            pose=d.get("pose"),
-        )
+        try:
+            return cls(
+                landmarks=d["landmarks"], present=d["present"], score=d.get("score"),
+                world=d.get("world"), fps=float(d.get("fps", 30.0)),
+                source=str(d.get("source", path.name)), extractor=str(d.get("extractor", "")),
+                image_size=tuple(int(v) for v in d.get("image_size", (0, 0))),
+                meta=json.loads(str(d["meta"])) if "meta" in d else {},
+                pose=d.get("pose"),
+            )
+        except InputError as exc:  # the file's arrays are wrong: say which file
+            raise InputError(f"landmark file {path}: {exc}") from None
+        except (TypeError, ValueError) as exc:  # a field of the wrong type (meta, image_size)
+            raise InputError(f"landmark file {path} has a malformed field: {exc}") from None

@@ -137,6 +137,9 @@ def resolve_checkpoint(name_or_path: str | os.PathLike) -> Path:
                              f"signvla recipe {s.split('+')[0]} (trains on the synthetic signer)")
         return p
     p = Path(s)
+    if p.is_dir():
+        raise InputError(f"checkpoint {p} is a folder; give a checkpoint file (.pt, or a .json "
+                         f"mixture) or an embedded name: {', '.join(EMBEDDED)}")
     if not p.is_file():
         raise InputError(f"checkpoint not found: {p} (or use an embedded name: "
                          f"{', '.join(EMBEDDED)})")
@@ -281,13 +284,23 @@ def load_clip(path: str | os.PathLike, extractor: str = "hands",
                          f"{LANDMARK_INPUTS})")
     from signvla.landmarks.base import extract_clip
     from signvla.landmarks.extractors import ExtractorConfig, make_extractor
-    from signvla.sources import open_source
+    from signvla.sources import open_source, partial_decode
 
     ex = make_extractor(ExtractorConfig(kind=extractor, mirrored=mirrored))
+    src = open_source(p)
     try:
-        return extract_clip(open_source(p), ex)
+        seq = extract_clip(src, ex)
     finally:
+        src.close()
         ex.close()
+    partial = partial_decode(len(seq), getattr(src, "num_frames", None))
+    if partial:  # as extract says it: the landmarks cover the decodable frames only
+        from signvla.console import warn
+
+        warn(f"{p}: only {partial['frames']} of its {partial['expected_frames']} frames could be "
+             f"decoded (truncated or damaged file); reading those frames only")
+        seq.meta["partial_decode"] = partial
+    return seq
 
 
 def _npy_clip(p: Path, mirrored: bool, hand: str) -> LandmarkSequence:

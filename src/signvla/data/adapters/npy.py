@@ -124,13 +124,15 @@ def frames_to_sequence(frames: np.ndarray, source: str, hand: str = "right",
     if frames.shape[1] not in LAYOUTS:
         raise InputError(f"{source}: frame vectors of {frames.shape[1]} values; expected one of "
                          f"{choices}")
-    if not np.isfinite(frames).all():
+    had_nan = not np.isfinite(frames).all()
+    if had_nan:
         frames = np.nan_to_num(frames, nan=0.0, posinf=0.0, neginf=0.0)
     keep = len(frames)
     while keep > 0 and not frames[keep - 1].any():  # trailing padding
         keep -= 1
     if keep == 0:
-        raise InputError(f"{source}: every frame is zeros (no landmarks)")
+        raise InputError(f"{source}: no frame holds a landmark (every value is "
+                         f"{'zero or NaN' if had_nan else 'zero'})")
     # a one-hand vector names the signer's hand; a mirrored recording shows it in the other
     # slot, which mirrored() below swaps back
     slot_hand = ("left" if hand == "right" else "right") if mirrored else hand
