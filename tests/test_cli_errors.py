@@ -126,6 +126,18 @@ MISTAKES = [
     ("config-view-size", ["demo", "--policy", "scripted", "--view-size", "0"],
      ["view_size", "64..1024", "0"]),
     ("demo-max-steps", ["demo", "--policy", "scripted", "--max-steps", "0"], ["max_steps", "0"]),
+    # an option of one mode given in another would be ignored: it is refused instead
+    ("dataset-csv-kind", ["dataset", "folder", "/tmp", "--out", "/tmp/signvla-x", "--csv", "a.csv"],
+     ["--csv", "gislr", "'folder'"]),
+    ("dataset-hand-kind", ["dataset", "gislr", "/tmp", "--out", "/tmp/signvla-x", "--hand", "left"],
+     ["--hand", "npy", "'gislr'"]),
+    ("translate-llm-timeout", ["translate", "PICK", "--llm-timeout", "5"], ["--llm-timeout", "--llm"]),
+    ("collect-beta", ["sim", "collect", "--out", "/tmp/signvla-c", "--beta", "0.5"],
+     ["--beta", "--learner"]),
+    ("serve-policy-wire", ["serve-policy", "--protocol", "openpi", "--policy", "echo",
+                           "--gr00t-wire", "msgpack-numpy"], ["--gr00t-wire", "gr00t", "'openpi'"]),
+    ("extract-max-frames-file", ["extract", str(ROOT / "README.md"), "--out", "/tmp/signvla-e",
+                                 "--max-frames", "5"], ["--max-frames", "webcam"]),
     ("recipe-init", ["recipe", "signs", "--smoke", "--init", "/nonexistent.pt"],
      ["/nonexistent.pt"]),
 ]

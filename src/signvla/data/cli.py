@@ -71,6 +71,15 @@ def cmd_dataset(args: argparse.Namespace) -> dict:
     except ValueError:
         raise InputError(f"--fractions must be three numbers >= 0 like 0.64,0.16,0.20, got "
                          f"{args.fractions!r}") from None
+    # an option of one layout given for another would be ignored: say so
+    for flag, given, kinds in (("--csv", args.csv is not None, ("gislr",)),
+                               ("--mirrored", args.mirrored, ("gislr", "npy")),
+                               ("--hand", args.hand != "right", ("npy",)),
+                               ("--clip-frames", args.clip_frames != 16, ("npy",)),
+                               ("--keep-implausible", args.keep_implausible, ("npy",))):
+        if given and args.kind not in kinds:
+            raise InputError(f"{flag} applies to the {' and '.join(kinds)} layout"
+                             f"{'s' if len(kinds) > 1 else ''}, not {args.kind!r}")
     kw = {}
     if args.signer_pattern:
         kw["signer_pattern"] = args.signer_pattern

@@ -325,6 +325,11 @@ def run_extract(args: argparse.Namespace, config, jobs: list[Job], out: Path,
     ``after(results)`` runs once all clips are done (the dataset mode fills splits.csv there);
     its dict joins the summary, before the summary file is written."""
     if args.max_frames is not None:
+        from signvla.sources import is_webcam
+
+        if not any(is_webcam(j.input) for j in jobs):
+            raise InputError(f"--max-frames {args.max_frames} stops a webcam recording; the "
+                             f"inputs are files, read whole")
         jobs = [replace(j, max_frames=args.max_frames) for j in jobs]
     out.mkdir(parents=True, exist_ok=True)
     from signvla.landmarks.extractors import extractor_name

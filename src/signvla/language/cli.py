@@ -42,6 +42,9 @@ def cmd_translate(args: argparse.Namespace) -> dict:
     from signvla.language.grammar import GrammarTranslator
     from signvla.language.scenes import SCENES, get_scene
 
+    if args.llm is None and (args.no_fallback or args.llm_timeout != 10.0):
+        raise InputError(f"{'--no-fallback' if args.no_fallback else '--llm-timeout'} applies "
+                         f"with --llm URL (the grammar alone has no endpoint to wait for)")
     if args.list_scenes:
         from signvla.language.grammar import task_glosses
 

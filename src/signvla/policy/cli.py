@@ -124,6 +124,15 @@ def check_serve_policy_args(args: argparse.Namespace) -> None:
                          "--openvla-variant oft for chunks")
     if args.max_connections < 1:
         raise InputError(f"--max-connections must be >= 1, got {args.max_connections!r}")
+    # a protocol's own option given with another protocol would be ignored: say so
+    for flag, value, default, owner in (("--gr00t-wire", args.gr00t_wire, "npy", "gr00t"),
+                                        ("--gr00t-api", args.gr00t_api, "n1.5", "gr00t"),
+                                        ("--openvla-variant", args.openvla_variant, "openvla",
+                                         "openvla"),
+                                        ("--error-style", args.error_style, "http", "openvla")):
+        if value != default and args.protocol != owner:
+            raise InputError(f"{flag} {value} applies to --protocol {owner}, not "
+                             f"{args.protocol!r}")
 
 
 def check_protocol_carries_cameras(protocol: str, openvla_variant: str, meta: Any) -> None:

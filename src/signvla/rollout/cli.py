@@ -182,6 +182,8 @@ def _collect(args: argparse.Namespace) -> dict[str, Any]:
     os.environ.setdefault("MUJOCO_GL", "egl")
     check_suite_tasks(args.suite, args.tasks)
     _refuse_foreign(args.out, {**_DATA_SET, "episodes.jsonl": "an evaluation (sim eval)"})
+    if args.beta and not args.learner:
+        raise InputError(f"--beta {args.beta} is DAgger's mixing probability; it needs --learner")
     if args.last is not None and args.episodes is not None:
         raise InputError("give --episodes or --last, not both")
     if args.last is not None:
