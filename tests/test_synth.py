@@ -357,3 +357,17 @@ def test_cli_stream_and_dataset(tmp_path, capsys):
     assert len(SignDataset.open(tmp_path / "ds")) == 3 * 26
     assert main(["synth", "--out", str(tmp_path / "x"), "--signers", "2", "-q"]) == 1
     assert "at least 3" in capsys.readouterr().err
+
+
+def test_a_resume_keeps_a_rendered_clip_only_when_it_is_whole(tmp_path):
+    """A --video resume used to keep any file at the clip's name, a 1000-byte one included."""
+    from signvla.data.synth.dataset import _video_ok
+    from signvla.data.synth.streams import write_mp4
+
+    frames = (np.random.default_rng(0).random((12, 64, 64, 3)) * 255).astype(np.uint8)
+    write_mp4(frames, tmp_path / "clip.mp4", fps=30)
+    assert _video_ok(tmp_path / "clip.mp4", 12)
+    assert not _video_ok(tmp_path / "clip.mp4", 13)  # not the landmark file's clip
+    (tmp_path / "cut.mp4").write_bytes((tmp_path / "clip.mp4").read_bytes()[:1000])
+    assert not _video_ok(tmp_path / "cut.mp4", 12)
+    assert not _video_ok(tmp_path / "missing.mp4", 12)

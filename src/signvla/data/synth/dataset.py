@@ -90,12 +90,26 @@ def check_real_hands(dirs: tuple[str, ...], video: bool) -> None:
                              f"(docs/datasets.md)")
 
 
-def _loads_ok(path: Path) -> bool:
+def _loads_ok(path: Path) -> int | None:
+    """The frame count of a readable landmark file, else None."""
     try:
-        LandmarkSequence.load(path)
+        return len(LandmarkSequence.load(path))
     except InputError:
+        return None
+
+
+def _video_ok(path: Path, frames: int | None) -> bool:
+    """A rendered clip a resume may keep: it opens and declares the landmark file's frames (a
+    file cut short by a kill or a full disk does not)."""
+    if frames is None or not path.is_file():
         return False
-    return True
+    import cv2
+
+    cap = cv2.VideoCapture(str(path))
+    try:
+        return cap.isOpened() and int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == frames
+    finally:
+        cap.release()
 
 
 def generate_dataset(out: str | os.PathLike, config: SynthConfig,
@@ -161,7 +175,8 @@ def generate_dataset(out: str | os.PathLike, config: SynthConfig,
             lm_rel = f"landmarks/{signer.signer_id}/{name}.npz"
             vid_rel = f"videos/{signer.signer_id}/{name}.mp4" if config.video else ""
             lm_path, vid_path = root / lm_rel, root / vid_rel
-            done = lm_path.is_file() and _loads_ok(lm_path) and (not config.video or vid_path.is_file())
+            n = _loads_ok(lm_path) if lm_path.is_file() else None
+            done = n is not None and (not config.video or _video_ok(vid_path, n))
             if not done:
                 perf = generate_performance(gloss, signer, config.seed, rep)
                 seq = ground_truth(perf, {"gloss": gloss, "seed": config.seed, "rep": rep,
