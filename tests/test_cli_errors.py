@@ -306,16 +306,11 @@ def test_a_corrupt_input_file_is_one_line_naming_it(case, tmp_path, capsys, monk
 
 
 @pytest.mark.sim
-def test_serve_whose_runtime_cannot_start_ends_with_the_error():
-    """A runtime that fails to start (an init state the task does not have) ends ``serve``
-    with a non-zero exit and ``ok: false``; it used to keep listening until Ctrl-C, then exit 0."""
+def test_serve_refuses_an_init_state_the_task_lacks_before_it_listens():
+    """It used to listen, fail to start the runtime in the background, and exit 0 on Ctrl-C."""
     pytest.importorskip("websockets", reason="the web app needs websockets (extra 'web')")
-    r = _run("serve", "--port", "0", "--init-state", "1000", "--json", "-q", timeout=180)
-    assert r.returncode == 1, (r.stdout, r.stderr)
-    assert "Traceback" not in r.stderr
-    assert "the runtime failed to start" in r.stderr and "init_state 1000" in r.stderr
-    [obj] = [json.loads(ln) for ln in r.stdout.splitlines() if ln.strip()]
-    assert obj["ok"] is False and "init_state 1000" in obj["error"]
+    r = _run("serve", "--port", "0", "--init-state", "1000", "--json", "-q", timeout=120)
+    _check(r.returncode, r.stdout, r.stderr, ["--init-state 1000", "0..49"], True)
 
 
 @pytest.mark.sim

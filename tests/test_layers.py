@@ -16,7 +16,8 @@ from pathlib import Path
 SRC = Path(__file__).resolve().parents[1] / "src" / "signvla"
 
 # importable from anywhere: no stage logic, no imports of stages
-FOUNDATION = ("signvla", "signvla.errors", "signvla._optional", "signvla.console", "signvla.files")
+FOUNDATION = ("signvla", "signvla.errors", "signvla._optional", "signvla.console", "signvla.files",
+              "signvla.argtypes", "signvla.procs")
 # earlier first; a module may import its own stage and earlier ones
 STAGES = ("vocab", "sources", "landmarks", "features", "data", "recognition", "stream", "language",
           "policy", "sim", "rollout", "app", "doctor", "cli")

@@ -1031,7 +1031,8 @@ def test_cli_serves_the_page_and_reports_a_runtime_that_cannot_start(tmp_path):
     """`signvla serve` as a user runs it: the page is served at once, a runtime that cannot
     start (here: a checkpoint file that is not a checkpoint; a name that does not exist is
     refused before the server starts) is reported on the page and in /health instead of
-    killing the server, and Ctrl-C ends it with the summary docs/webapp.md promises."""
+    killing the server, and Ctrl-C ends it with the summary docs/webapp.md promises (ok false,
+    exit 1)."""
     pytest.importorskip("websockets", reason="the web app needs websockets (extra 'web')")
     import re
     import signal
@@ -1075,7 +1076,7 @@ def test_cli_serves_the_page_and_reports_a_runtime_that_cannot_start(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0
+    assert proc.returncode == 1  # the run failed: ok false, and the exit says so too
     assert "served" in err and "1 connection(s)" in err and "did not start" in err, err
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["ok"] is False and "missing.pt" in summary["error"]

@@ -60,6 +60,17 @@ def check_suite(name: str) -> str:
     return name
 
 
+def check_init_state(suite: str, task_id: int, init_state: int | None) -> None:
+    """An init state the task has (LIBERO's are fixed files: 50 per task), before an
+    environment is built; ``None`` (the default one) passes."""
+    if init_state is None:
+        return
+    n = suite_tasks(suite)[int(task_id)].num_init_states
+    if not 0 <= int(init_state) < n:
+        raise InputError(f"--init-state {init_state}: task {task_id} of {suite!r} has {n} init "
+                         f"states (0..{n - 1})")
+
+
 def check_tasks(suite: str, task_ids) -> tuple[int, ...]:
     """``task_ids`` if every one is a task of ``suite``, else an ``InputError`` naming the bad id
     and the valid range (before an environment is built: a wrong id used to end in a KeyError

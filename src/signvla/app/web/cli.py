@@ -90,6 +90,9 @@ def cmd_serve(args: argparse.Namespace) -> dict:
     # a bad name ends the command here, before the page exists (it used to serve a broken page)
     check_app_names(suite=config.suite, task=config.task, policy=config.policy,
                     checkpoint=config.checkpoint, preset=config.preset)
+    from signvla.sim.envs import check_init_state
+
+    check_init_state(config.suite, config.task, config.init_state)
     from signvla._optional import require
 
     require("websockets", extra="web", purpose="signvla serve")
@@ -113,15 +116,9 @@ def cmd_serve(args: argparse.Namespace) -> dict:
         if not is_loopback(config.host):
             warn(f"listening on {config.host}: anyone who can reach this port and has the token "
                  f"can drive the robot")
-        def load() -> None:
-            app.load()
-            if app.load_error is not None:  # nothing to serve: end here, not exit 0 on Ctrl-C
-                loop.call_soon_threadsafe(stop.set)
-
-        threading.Thread(target=load, name="signvla-load", daemon=True).start()
+        threading.Thread(target=app.load, name="signvla-load", daemon=True).start()
         await stop.wait()
-        info("stopping: the runtime failed to start" if app.load_error is not None
-             else "stopping (Ctrl-C): closing the page and the robot")
+        info("stopping (Ctrl-C): closing the page and the robot")
         with contextlib.suppress(asyncio.TimeoutError):
             await asyncio.wait_for(web.stop(), 10)
 
@@ -140,8 +137,8 @@ def cmd_serve(args: argparse.Namespace) -> dict:
                "error": app.load_error, "run": result}
     for line in summary_lines(summary):
         info(line)
-    if app.load_error is not None:
-        raise SignVLAError(f"the runtime failed to start: {app.load_error}")
+    if app.load_error is not None:  # the page said so while it ran; the exit says it too
+        summary["_exit_code"] = 1
     return summary
 
 

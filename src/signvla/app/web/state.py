@@ -55,7 +55,7 @@ class WebApp:
     def load(self) -> None:
         try:
             self.runtime = self.factory(self.config)
-        except Exception as exc:  # shown on the page and in the log; `signvla serve` then ends
+        except Exception as exc:  # shown on the page and in the log; the server keeps serving
             self.load_error = f"{type(exc).__name__}: {exc}"
             warn(f"serve: the runtime failed to start: {self.load_error}")
         finally:

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from signvla._optional import require
+from signvla.console import info
 from signvla.errors import InputError
 from signvla.policy.local_vla.configuration import (
     CHECKPOINT_FORMAT,
@@ -91,6 +92,8 @@ def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
             raise InputError(f"{out} holds a checkpoint of another config or data set; use another "
                              "--out, or delete it to start over")
         if meta["train"]["step"] >= total:
+            info(f"{out}: this training is done (step {meta['train']['step']}/{total}); nothing "
+                 f"to do (delete it to train again)")
             return meta["train"] | {"resumed": True, "already_done": True}
         policy_sd = torch.load(ck / WEIGHTS_FILE, map_location="cpu", weights_only=True)
         ts = torch.load(ck / TRAIN_STATE_FILE, map_location="cpu", weights_only=True)
@@ -100,6 +103,7 @@ def train(data: DemoSet, out: str | os.PathLike, cfg: LocalVLAConfig, *,
         optim.load_state_dict(ts["optimizer"])
         step, history, wall = int(meta["train"]["step"]), list(meta["train"]["history"]), \
             float(meta["train"]["wall_s"])
+        info(f"resuming {out} from step {step}/{total}")
     elif init is not None:
         src = resolve_checkpoint(init)
         src_meta = read_meta(src)
