@@ -547,3 +547,14 @@ def test_every_adapter_has_a_layout_name():
     from signvla.data.layouts import LAYOUT_NAMES
 
     assert set(LAYOUT_NAMES) == set(ADAPTERS)
+
+
+def test_folder_with_too_few_signers_links_nothing(tmp_path):
+    """Refused (2 signers cannot make 3 signer-disjoint splits) before any clip is linked into
+    --out; it used to leave videos/GLOSS/*.mp4 links behind, even inside an existing set."""
+    for i in (1, 2):
+        (tmp_path / "corp" / "APPLE").mkdir(parents=True, exist_ok=True)
+        (tmp_path / "corp" / "APPLE" / f"p{i}_apple.mp4").write_bytes(b"x")
+    with pytest.raises(InputError, match="only 2 signer"):
+        convert("folder", tmp_path / "corp", tmp_path / "ds", AdapterConfig(vocabulary="all"))
+    assert not (tmp_path / "ds" / "videos").exists()

@@ -45,6 +45,7 @@ def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:
     pat = re.compile(config.signer_pattern)
     mapper = GlossMapper(config)
     samples: list[Sample] = []
+    found: list[tuple[Path, str, str, str]] = []  # (clip, its place under videos/, signer, gloss)
     named = 0
     gloss_dirs = sorted(d for d in root.iterdir() if d.is_dir() and d.resolve() != out.resolve())
     flat = sorted(p for p in root.iterdir() if p.is_file() and p.suffix.lower() in _CLIP_EXTENSIONS)
@@ -71,12 +72,18 @@ def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:
             else:
                 signer = f"clip:{dname or ''}/{v.stem}"
             rel = f"{dname}/{v.name}" if dname is not None else f"{g}/{v.name}"
-            placed = place_video(v, out, rel, config.link)
-            if v.suffix.lower() in LANDMARK_EXTENSIONS:  # .pose / .npz: already landmarks
-                samples.append(Sample(participant=str(signer), video="", gloss=g,
-                                      landmarks=placed))
-            else:
-                samples.append(Sample(participant=str(signer), video=placed, gloss=g))
+            found.append((v, rel, str(signer), g))
+    # the splits need 3 signers: know that before a single clip is linked into OUT
+    signers = sorted({f[2] for f in found})
+    if found and len(signers) < 3:
+        raise InputError(f"only {len(signers)} signer(s) ({', '.join(signers[:5])}) among "
+                         f"{len(found)} clips: signer-disjoint splits need at least 3")
+    for v, rel, signer, g in found:
+        placed = place_video(v, out, rel, config.link)
+        if v.suffix.lower() in LANDMARK_EXTENSIONS:  # .pose / .npz: already landmarks
+            samples.append(Sample(participant=signer, video="", gloss=g, landmarks=placed))
+        else:
+            samples.append(Sample(participant=signer, video=placed, gloss=g))
     by_name = bool(samples) and named == len(samples)
     if samples and not by_name:
         warn(f"{len(samples) - named} of {len(samples)} file names carry no signer id "
