@@ -149,6 +149,16 @@ def cmd_synth(args) -> dict:
                          "video, which keeps the synthetic hands")
     if args.real_hands_p != 1.0 and not args.real_hands:
         raise InputError(f"--real-hands-p {args.real_hands_p} needs --real-hands DATASET")
+    # an option of one mode given for another would be ignored: say so
+    for flag, given, mode, on in (
+            ("--check-stride", args.check_stride != 1, "--check-render", args.check_render),
+            ("--min-tracking-confidence", args.min_tracking_confidence != 0.5, "--check-render",
+             args.check_render),
+            ("--camera-blur", args.camera_blur is not None, "--check-render", args.check_render),
+            ("--signer", args.signer != 0, "--stream", args.stream is not None),
+            ("--y4m", args.y4m, "--stream --video", args.stream is not None and args.video)):
+        if given and not on:
+            raise InputError(f"{flag} applies with {mode}")
     if args.stream is not None:
         if args.real_hands_p != 1.0:
             raise InputError(f"--real-hands-p {args.real_hands_p} applies to data sets; a "
