@@ -380,3 +380,14 @@ def test_an_output_folder_of_another_kind_is_refused(tmp_path, capsys, monkeypat
         cap = capsys.readouterr()
         _check(code, cap.out, cap.err, words, True)
     assert sorted(p.name for p in syn.iterdir()) == ["splits.csv", "synth.json"]
+
+
+def test_a_corpus_whose_videos_are_missing_says_so(tmp_path, capsys):
+    (tmp_path / "wl").mkdir()
+    (tmp_path / "wl" / "WLASL_v0.3.json").write_text(json.dumps([{"gloss": "book", "instances": [
+        {"video_id": "00042", "signer_id": 1, "split": "train", "frame_start": 1,
+         "frame_end": -1}]}]))
+    code = main(["dataset", "wlasl", str(tmp_path / "wl"), "--out", str(tmp_path / "o"),
+                 "--vocab", "all", "--json"])
+    cap = capsys.readouterr()
+    _check(code, cap.out, cap.err, ["video files were found", "00042"], True)
