@@ -125,10 +125,10 @@ MISTAKES = [
     ("synth-signer", ["synth", "--out", "/tmp/signvla-x", "--signer", "3"], ["--signer", "--stream"]),
     ("dataset-fractions-nan", ["dataset", "folder", "/tmp", "--out", "/tmp/signvla-x",
                                "--fractions", "nan,0.5,0.5"], ["--fractions", "nan,0.5,0.5"]),
-    ("config-image-size", ["sim", "eval", "--image-size", "0"], ["image_size", "16..1024", "0"]),
+    ("config-image-size", ["sim", "eval", "--image-size", "0"], ["--image-size must be in 16..1024", "0"]),
     ("config-view-size", ["demo", "--policy", "scripted", "--view-size", "0"],
-     ["view_size", "64..1024", "0"]),
-    ("demo-max-steps", ["demo", "--policy", "scripted", "--max-steps", "0"], ["max_steps", "0"]),
+     ["--view-size must be in 64..1024", "0"]),
+    ("demo-max-steps", ["demo", "--policy", "scripted", "--max-steps", "0"], ["--max-steps must be >= 1", "0"]),
     # an option of one mode given in another would be ignored: it is refused instead
     ("dataset-csv-kind", ["dataset", "folder", "/tmp", "--out", "/tmp/signvla-x", "--csv", "a.csv"],
      ["--csv", "gislr", "'folder'"]),

@@ -127,6 +127,21 @@ def lock_outputs(parser: argparse.ArgumentParser, args: argparse.Namespace,
             stack.enter_context(output_lock(value, flag))
 
 
+def _flag_names(message: str, parser: argparse.ArgumentParser, args: argparse.Namespace) -> str:
+    """A config's message names its field (``TrainConfig.epochs must be ...``); where the
+    command has a flag for that field, the user reads the flag (``--epochs must be ...``)."""
+    import re
+
+    flags = {a.dest: a.option_strings[0] for a in _chosen_actions(parser, args)
+             if a.option_strings and a.option_strings[0].startswith("--")}
+
+    def sub(m: re.Match) -> str:
+        flag = flags.get(m.group(2))
+        return flag if flag is not None else m.group(0)
+
+    return re.sub(r"\b([A-Z][A-Za-z]*(?:Config|Recipe))\.([a-z_]+)\b", sub, message)
+
+
 def _config_mistake(exc: BaseException) -> str | None:
     """The message of a user mistake that a command found by building its configuration: a
     ``ValueError`` raised in a signvla dataclass's ``__post_init__`` (every config validates
@@ -245,7 +260,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         message = _config_mistake(exc)
         if message is None:
             raise
-        return _fail(name, message, args.json, 2)
+        return _fail(name, _flag_names(message, parser, args), args.json, 2)
     code = 0
     if isinstance(result, dict):
         code = int(result.pop("_exit_code", 0))
