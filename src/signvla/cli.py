@@ -127,6 +127,9 @@ def lock_outputs(parser: argparse.ArgumentParser, args: argparse.Namespace,
             stack.enter_context(output_lock(value, flag))
 
 
+_FIELD_FLAGS = {"base_url": "llm"}  # config fields whose flag has another name
+
+
 def _flag_names(message: str, parser: argparse.ArgumentParser, args: argparse.Namespace) -> str:
     """A config's message names its field (``TrainConfig.epochs must be ...``); where the
     command has a flag for that field, the user reads the flag (``--epochs must be ...``)."""
@@ -136,7 +139,7 @@ def _flag_names(message: str, parser: argparse.ArgumentParser, args: argparse.Na
              if a.option_strings and a.option_strings[0].startswith("--")}
 
     def sub(m: re.Match) -> str:
-        flag = flags.get(m.group(2))
+        flag = flags.get(m.group(2)) or flags.get(_FIELD_FLAGS.get(m.group(2), ""))
         return flag if flag is not None else m.group(0)
 
     return re.sub(r"\b([A-Z][A-Za-z]*(?:Config|Recipe))\.([a-z_]+)\b", sub, message)
