@@ -252,12 +252,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SignVLAError as exc:
         # one line says what went wrong; what follows it (a policy server's own traceback)
         # is detail, indented below it, and in full in the JSON "error"
-        first, _, detail = str(exc).partition("\n")
+        text = _flag_names(str(exc), parser, args)
+        first, _, detail = text.partition("\n")
         print(f"signvla {name}: error: {first}", file=sys.stderr)
         if detail.strip():
             info(textwrap.indent(detail.rstrip(), "    "))
         if args.json:
-            emit({"ok": False, "error": str(exc)})
+            emit({"ok": False, "error": text})
         return 1
     except (ValueError, KeyError) as exc:
         message = _config_mistake(exc)
