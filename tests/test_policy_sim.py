@@ -106,3 +106,53 @@ def test_optional_privileged_keys_are_sent_where_present():
     assert privileged_values({"a_pos": 1}, ["<object>_bbox?"]) == {}
     with pytest.raises(Exception, match="no observation key matches"):
         privileged_values({"a_pos": 1}, ["<object>_bbox"])
+
+
+class _FailsAfter:
+    """A served policy that answers ``n`` calls, then fails every one (a server going down)."""
+
+    def __init__(self, n: int):
+        from signvla.policy.echo import EchoPolicy
+
+        self.inner, self.n, self.calls = EchoPolicy(horizon=10), n, 0
+
+    @property
+    def metadata(self):
+        return self.inner.metadata
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def infer(self, obs, instruction):
+        from signvla.policy.base import PolicyError
+
+        self.calls += 1
+        if self.calls > self.n:
+            raise PolicyError("the policy process went away")
+        return self.inner.infer(obs, instruction)
+
+
+def test_an_evaluation_whose_server_gives_out_stops_and_keeps_what_it_finished(tmp_path):
+    """The server answers the first episode, then fails: the evaluation stops with the error,
+    the finished episode is kept, the one it died in is not counted as a policy failure, and a
+    rerun against a healthy server goes on from there."""
+    from signvla.policy.echo import EchoPolicy
+    from signvla.policy.openpi import OpenpiServer
+    from signvla.rollout.evaluate import EvalConfig, evaluate
+
+    def cfg(port):
+        return EvalConfig(suites=("object",), tasks=(0,), episodes=2, max_steps=30,
+                          policy=f"openpi://127.0.0.1:{port}", out_dir=str(tmp_path / "ev"),
+                          image_size=64)
+
+    with OpenpiServer(_FailsAfter(3), "127.0.0.1", 0) as server:  # 30 steps / 10 = 3 calls
+        res = evaluate(cfg(server.port))
+    assert res.gave_out is not None and res.gave_out["init_state"] == 1
+    assert "went away" in res.gave_out["error"]
+    assert [e["init_state"] for e in res.episodes] == [0]
+    rows = (tmp_path / "ev" / "episodes.jsonl").read_text().splitlines()
+    assert len(rows) == 1
+    port = server.port  # the same server name: the same evaluation, resumed
+    with OpenpiServer(EchoPolicy(horizon=10), "127.0.0.1", port) as server:
+        again = evaluate(cfg(port))
+    assert again.gave_out is None and sorted(e["init_state"] for e in again.episodes) == [0, 1]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from signvla.errors import InputError
-from signvla.policy.base import NOOP_ACTION, PolicyError, PolicyMetadata
+from signvla.policy.base import NOOP_ACTION, PolicyError, PolicyMetadata, hold_action
 from signvla.policy.echo import EchoPolicy
 from signvla.policy.wrappers import ChunkBroker, Recorder, SafePolicy, SafetyConfig
 
@@ -66,9 +66,12 @@ def test_safe_policy_holds_with_noop_reports_and_recovers():
     faults = []
     safe = SafePolicy(Flaky({2, 3}), SafetyConfig(retry_interval_s=1.0), on_error=faults.append,
                       clock=lambda: clock[0])
-    assert safe.infer(OBS, "pick").shape == (4, 7)
+    first = safe.infer(OBS, "pick")
+    assert first.shape == (4, 7)
     held = safe.infer(OBS, "pick")  # call 2 fails
-    assert np.array_equal(held, NOOP_ACTION[None]) and not safe.healthy
+    # a hold moves nothing and keeps the gripper as the last chunk left it (never drops)
+    assert np.array_equal(held, hold_action(first[-1, 6])[None]) and not safe.healthy
+    assert not held[0, :6].any()
     assert len(faults) == 1 and "call 2 failed" in faults[0].error
     safe.infer(OBS, "pick")  # within the retry interval: no call, still holding
     assert safe.policy.n == 2 and safe.holds == 2
@@ -157,3 +160,25 @@ def test_safe_policy_call_timeout_holds_without_piling_up_calls():
     safe.close()
     with pytest.raises(InputError):
         SafetyConfig(call_timeout_s=0)
+
+
+@pytest.mark.parametrize("reply,said", [
+    ("abc", "not an array of numbers"), ([[0.5] * 7, [0.5] * 3], "not an array of numbers"),
+    ({"a": 1}, "not an array of numbers"), (np.full((2000, 7), 0.1), "at most 1024"),
+    (np.full((4, 7), 1e6), "far outside"), (np.zeros((4, 5)), "shape"),
+    (np.full((4, 7), np.nan), "NaN"),
+])
+def test_a_reply_that_is_not_actions_is_a_policy_error(reply, said):
+    """What a remote server may send back: each is a PolicyError naming the source (the robot
+    holds), never a raw ValueError / TypeError that ends the run, and never executed."""
+    from signvla.policy.base import check_chunk
+
+    with pytest.raises(PolicyError, match=said):
+        check_chunk(reply, "openpi://127.0.0.1:1")
+
+
+def test_overshoot_is_clipped_but_normalised_range_kept():
+    from signvla.policy.base import check_chunk
+
+    a = check_chunk(np.array([[1.2, -1.1, 0, 0, 0, 0, 1]]), "p")
+    assert a.max() == 1.0 and a.min() == -1.0

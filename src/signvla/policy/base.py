@@ -18,6 +18,15 @@ ACTION_DIM = 7
 # LIBERO's no-op / wait action: no motion, gripper open. Also the safe hold on policy failure.
 NOOP_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float32)
 
+
+def hold_action(gripper: float = -1.0) -> np.ndarray:
+    """No motion, the gripper as it was commanded last: what a failure holds. LIBERO's no-op
+    opens the gripper (-1), which is right while waiting at the start of an episode and wrong
+    mid-grasp: holding still must not drop what the robot holds."""
+    a = np.zeros(7, np.float32)
+    a[6] = np.float32(np.clip(gripper, -1.0, 1.0))
+    return a
+
 Observation = dict[str, Any]  # LIBERO keys: agentview_image, robot0_eef_pos, ...
 
 
@@ -60,13 +69,33 @@ class Policy(Protocol):
         ...
 
 
+#: a chunk longer than this is not a chunk (the servers cap theirs at 1024 as well)
+MAX_CHUNK = 1024
+#: normalised actions live in [-1, 1]; a policy may overshoot a little (clipped), but values
+#: beyond this are not actions at all (an unnormalised output, garbage) and move nothing
+MAX_ABS_ACTION = 10.0
+
+# what a reply that decodes but is not actions raises while it is turned into a chunk
+MALFORMED = (ValueError, TypeError, IndexError, KeyError, AttributeError)
+
+
 def check_chunk(chunk: np.ndarray, source: str = "policy") -> np.ndarray:
     """Validate and normalise a policy's output to an (H, 7) float32 chunk in [-1, 1]."""
-    a = np.asarray(chunk, dtype=np.float32)
+    try:
+        a = np.asarray(chunk, dtype=np.float32)
+    except MALFORMED as exc:  # strings, ragged lists, dicts
+        raise PolicyError(f"{source} returned actions that are not an array of numbers "
+                          f"({type(exc).__name__}: {exc})") from None
     if a.ndim == 1:
         a = a[None]
     if a.ndim != 2 or a.shape[1] != ACTION_DIM or a.shape[0] < 1:
         raise PolicyError(f"{source} returned actions of shape {a.shape}, expected (H, 7)")
+    if a.shape[0] > MAX_CHUNK:
+        raise PolicyError(f"{source} returned a chunk of {a.shape[0]} actions; at most "
+                          f"{MAX_CHUNK} are taken")
     if not np.isfinite(a).all():
         raise PolicyError(f"{source} returned NaN/inf actions")
+    if np.abs(a).max() > MAX_ABS_ACTION:
+        raise PolicyError(f"{source} returned actions up to {float(np.abs(a).max()):.3g}, far "
+                          f"outside the normalised [-1, 1]; not executed")
     return np.clip(a, -1.0, 1.0)

@@ -30,7 +30,14 @@ from signvla._optional import require
 from signvla.errors import InputError
 from signvla.policy import codec_gr00t as codec
 from signvla.policy import mapping as m
-from signvla.policy.base import Observation, Policy, PolicyError, PolicyMetadata, check_chunk
+from signvla.policy.base import (
+    MALFORMED,
+    Observation,
+    Policy,
+    PolicyError,
+    PolicyMetadata,
+    check_chunk,
+)
 from signvla.policy.codec_errors import CodecError
 from signvla.policy.codec_gr00t import ModalityConfig, WireModalityConfig
 from signvla.policy.remote import RemoteConfig, RemoteServerError, map_observation
@@ -286,6 +293,9 @@ class Gr00tClient:
             chunk = m.gr00t_to_libero_actions(action)
         except InputError as exc:
             raise PolicyError(f"{self.url}: {exc}") from exc
+        except MALFORMED as exc:
+            raise PolicyError(f"{self.url}: an action reply that is not actions "
+                              f"({type(exc).__name__}: {exc})") from None
         return check_chunk(chunk, self.url)
 
     def _get_action_n15(self, flat: dict[str, Any]) -> Any:

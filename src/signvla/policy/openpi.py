@@ -30,7 +30,14 @@ from signvla._optional import require
 from signvla.errors import InputError
 from signvla.policy import codec_openpi as codec
 from signvla.policy import mapping as m
-from signvla.policy.base import Observation, Policy, PolicyError, PolicyMetadata, check_chunk
+from signvla.policy.base import (
+    MALFORMED,
+    Observation,
+    Policy,
+    PolicyError,
+    PolicyMetadata,
+    check_chunk,
+)
 from signvla.policy.codec_errors import CodecError
 from signvla.policy.remote import RemoteConfig, RemoteServerError, map_observation
 from signvla.policy.serving import UNAUTHORIZED, PolicyServerBase
@@ -191,7 +198,12 @@ class OpenpiClient:
         result = self.call(element)
         if "actions" not in result:
             raise PolicyError(f"{self.url}: reply lacks 'actions' (keys: {sorted(map(str, result))})")
-        chunk = check_chunk(np.asarray(result["actions"])[..., :7], self.url)
+        try:
+            actions = np.asarray(result["actions"])[..., :7]
+        except MALFORMED as exc:
+            raise PolicyError(f"{self.url}: 'actions' is not an array of actions "
+                              f"({type(exc).__name__}: {exc})") from None
+        chunk = check_chunk(actions, self.url)
         self._last_horizon = len(chunk)
         return chunk
 

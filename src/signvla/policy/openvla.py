@@ -34,7 +34,14 @@ import numpy as np
 from signvla.errors import InputError
 from signvla.policy import codec_jsonnumpy as codec
 from signvla.policy import mapping as m
-from signvla.policy.base import Observation, Policy, PolicyError, PolicyMetadata, check_chunk
+from signvla.policy.base import (
+    MALFORMED,
+    Observation,
+    Policy,
+    PolicyError,
+    PolicyMetadata,
+    check_chunk,
+)
 from signvla.policy.codec_errors import CodecError
 from signvla.policy.remote import RemoteConfig, RemoteServerError, map_observation
 from signvla.policy.serving import UNAUTHORIZED, PolicyServerBase
@@ -158,6 +165,9 @@ class OpenvlaClient:
             chunk = m.openvla_to_libero_actions(reply)
         except InputError as exc:
             raise PolicyError(f"{self.url}: {exc}") from exc
+        except MALFORMED as exc:
+            raise PolicyError(f"{self.url}: an action reply that is not actions "
+                              f"({type(exc).__name__}: {exc})") from None
         return check_chunk(chunk, self.url)
 
 

@@ -1,7 +1,7 @@
 """Behaviour around any Policy, by wrapping: execute a chunk step by step, record, fail safe.
 
-``SafePolicy(client)`` turns any failure into the LIBERO no-op (hold still, gripper open) plus a
-report, and keeps retrying at a bounded rate; ``ChunkBroker(policy, n)`` executes n of each
+``SafePolicy(client)`` turns any failure into a hold (no motion, the gripper as the last chunk
+left it: a held object is not dropped) plus a report, and keeps retrying at a bounded rate; ``ChunkBroker(policy, n)`` executes n of each
 (H, 7) chunk and then re-queries (also at once when the instruction changes, so a new sign
 command takes effect without finishing an old chunk); ``Recorder`` logs every call.
 Typical stack: ``ChunkBroker(SafePolicy(Recorder(make_policy(name), path)))``.
@@ -28,6 +28,7 @@ from signvla.policy.base import (
     PolicyError,
     PolicyMetadata,
     check_chunk,
+    hold_action,
 )
 
 
@@ -130,6 +131,7 @@ class SafePolicy:
         self._last_failure: float | None = None
         self._worker = None  # concurrent.futures executor, made on first timed call
         self._pending = None  # the overrunning call's future, while it runs
+        self._gripper = float(NOOP_ACTION[6])  # the last chunk's gripper: a hold keeps it
 
     @staticmethod
     def _warn(fault: PolicyFault) -> None:
@@ -160,7 +162,7 @@ class SafePolicy:
 
     def _hold(self) -> np.ndarray:
         self.holds += 1
-        return NOOP_ACTION[None].copy()
+        return hold_action(self._gripper)[None]
 
     def _fail(self, exc: BaseException) -> None:
         self.consecutive_failures += 1
@@ -189,6 +191,7 @@ class SafePolicy:
             self._fail(exc)
             return self._hold()
         self.consecutive_failures = 0
+        self._gripper = float(chunk[-1, 6])
         return chunk
 
     def _call(self, obs: Observation, instruction: str) -> np.ndarray:

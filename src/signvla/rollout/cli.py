@@ -166,6 +166,15 @@ def _eval(args: argparse.Namespace) -> dict[str, Any]:
     info(format_tables(result))
     info(f"wall time {result.wall_s:.1f} s ({len(result.episodes)} episodes, {cfg.pool.describe()})")
     out = {"ok": True, **result.to_dict()}
+    g = result.gave_out
+    if g is not None:
+        kept = (f"; the {len(result.episodes)} finished episode(s) are kept in {cfg.out_dir} "
+                f"(rerun to go on)" if cfg.out_dir else
+                f"; {len(result.episodes)} episode(s) had finished")
+        how = "stopped answering" if result.episodes else "gave no action"
+        raise PolicyUnreachable(f"policy {cfg.policy!r} {how} in {g['suite']} task "
+                                f"{g['task_id']} (init state {g['init_state']}): {g['error']}"
+                                f"{kept}")
     unreached = result.unreached_policy()
     if unreached:
         # every episode failed at the policy (refused, timed out): a 0% that says nothing about

@@ -20,7 +20,7 @@ import numpy as np
 
 from signvla._optional import require
 from signvla.files import atomic_path
-from signvla.policy.base import NOOP_ACTION, PolicyError
+from signvla.policy.base import NOOP_ACTION, PolicyError, hold_action
 from signvla.policy.orientation import to_upright
 from signvla.policy.wrappers import ChunkBroker
 from signvla.sim.base import NUM_WAIT_STEPS
@@ -42,6 +42,9 @@ class EpisodeResult:
     policy_errors: int = 0
     error: str | None = None
     video: str | None = None
+    # the episode ended because the policy failed MAX_CONSECUTIVE_POLICY_ERRORS times in a row
+    # (a server that died or stopped answering): not a measurement of the policy
+    policy_gave_out: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -73,6 +76,7 @@ def run_episode(env, policy, init_state: int, instruction: str | None = None, *,
     frames: list[np.ndarray] = []
     want_video = video_path is not None
     success, steps, errors, streak, last_error = False, 0, 0, 0, None
+    gripper = float(NOOP_ACTION[6])  # the last commanded gripper: a failure holds it
     for t in range(num_wait_steps + max_steps):
         if t < num_wait_steps:
             action = NOOP_ACTION
@@ -84,12 +88,13 @@ def run_episode(env, policy, init_state: int, instruction: str | None = None, *,
                 errors += 1
                 streak += 1
                 last_error = str(exc)
-                action = NOOP_ACTION
+                action = hold_action(gripper)
                 if streak >= MAX_CONSECUTIVE_POLICY_ERRORS:
                     break
             steps += 1
         prev = obs
         executed = perturb(action) if perturb is not None and t >= num_wait_steps else action
+        gripper = float(np.asarray(executed)[6])
         obs, _reward, done, info = env.step(executed)
         if want_video:
             frames.append(_agent_frame(env, obs))
@@ -103,7 +108,8 @@ def run_episode(env, policy, init_state: int, instruction: str | None = None, *,
         _write_video(video_path, frames)
         video = str(video_path)
     return EpisodeResult(task.suite, task.task_id, int(init_state), success, steps,
-                         time.perf_counter() - t0, errors, last_error if not success else None, video)
+                         time.perf_counter() - t0, errors, last_error if not success else None, video,
+                         policy_gave_out=streak >= MAX_CONSECUTIVE_POLICY_ERRORS)
 
 
 def _agent_frame(env, obs: dict) -> np.ndarray:

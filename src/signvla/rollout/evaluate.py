@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -174,6 +174,7 @@ def evaluate(cfg: EvalConfig, progress: Callable | None = None) -> EvalResult:
     t0 = time.perf_counter()
     out_dir = Path(cfg.out_dir) if cfg.out_dir else None
     log = None
+    gave_out: dict | None = None
     previous: list[dict] = []
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -207,7 +208,12 @@ def evaluate(cfg: EvalConfig, progress: Callable | None = None) -> EvalResult:
     bar = progress(total) if progress and total else None
     try:
         for rows in run_jobs(_work, jobs, cfg.pool, serial=_work_cached):
-            record(rows)
+            # an episode the policy gave out on (its server died or stopped answering) measured
+            # nothing: it is not recorded (a resume runs it again) and the evaluation stops
+            record([r for r in rows if not r.get("policy_gave_out")])
+            gave_out = next((r for r in rows if r.get("policy_gave_out")), None)
+            if gave_out is not None:
+                break
             fresh = results[len(previous):]
             if not cfg.pool.parallel and len(fresh) == 1 and _unreached(fresh):
                 break  # the first episode never reached the policy: nor would the rest
@@ -215,7 +221,8 @@ def evaluate(cfg: EvalConfig, progress: Callable | None = None) -> EvalResult:
         if bar is not None:
             bar.close()
         _close_cached()
-    summary = summarize(results, cfg, wall_s=round(time.perf_counter() - t0, 2))
+    summary = replace(summarize(results, cfg, wall_s=round(time.perf_counter() - t0, 2)),
+                      gave_out=gave_out)
     if out_dir is not None:
         atomic_write_json(out_dir / "results.json", summary.to_dict())
     return summary
@@ -300,6 +307,8 @@ class EvalResult:
     suites: tuple[SuiteResult, ...]
     episodes: tuple[dict[str, Any], ...]  # EpisodeResult.to_dict() rows, sorted
     wall_s: float | None = None  # None for a summary of rows run elsewhere
+    # the episode that stopped the run because the policy gave out on it (not in ``episodes``)
+    gave_out: dict[str, Any] | None = None
 
     @property
     def successes(self) -> int:
