@@ -137,6 +137,56 @@ def test_stop_arriving_while_the_policy_thinks_wins(env):
     assert modes == ["act", "act", "stop-hold", "stop-hold"]
 
 
+def test_stop_preempts_a_policy_call_that_hangs(env):
+    """A remote policy that stopped answering mid-call: STOP ends the control step at once
+    (it used to wait for the client's timeout, up to 30 s), the arm holds, no second call is
+    started on the hung client, and once it answers the robot acts on a new instruction."""
+    import threading
+    import time
+
+    from signvla.rollout.policies import make_policy
+
+    inner = make_policy("scripted")
+    release = threading.Event()
+
+    class HangsOnTheSecondCall:
+        metadata = inner.metadata
+
+        def __init__(self):
+            self.calls = 0
+
+        def reset(self):
+            inner.reset()
+
+        def infer(self, obs, instruction):
+            self.calls += 1
+            if self.calls == 2:
+                release.wait(30)
+            return inner.infer(obs, instruction)
+
+    p = HangsOnTheSecondCall()
+    c = _controller(env, policy=p, wait_steps=0, replan_steps=1)
+    try:
+        c.slot.set(BUTTER, 0.0)
+        assert c.step().mode == "act"
+        timer = threading.Timer(0.3, lambda: c.slot.stop(1.0))
+        timer.start()
+        t0 = time.monotonic()
+        held = c.step()  # blocks in call 2 until STOP
+        assert held.mode == "stop-hold" and time.monotonic() - t0 < 2.0
+        assert c.step().mode == "stop-hold" and p.calls == 2
+        c.slot.set(BUTTER, 2.0)  # a new command while the hung call is still out
+        busy = c.step()
+        assert busy.mode == "fault-hold" and "still answering" in busy.error and p.calls == 2
+        release.set()
+        time.sleep(0.3)
+        modes = [c.step().mode for _ in range(3)]
+        assert "act" in modes and p.calls >= 3
+    finally:
+        release.set()
+        c.close()
+
+
 def test_hold_action_keeps_the_gripper_and_brakes_to_the_anchor():
     assert hold_action(np.array([0.3, 0, 0, 0, 0, 0, 1.0]))[6] == 1.0
     assert hold_action(None)[6] == -1.0

@@ -319,6 +319,9 @@ def test_http_token_enforced_on_every_request(served):
     assert f"signvla_token={TOKEN}" in cookie and "HttpOnly" in cookie and "SameSite=Strict" in cookie
     assert "default-src 'self'" in headers["Content-Security-Policy"]
     assert headers["X-Content-Type-Options"] == "nosniff"
+    # a query value rides along with a valid bearer: the cookie set is the token, never it
+    code, headers, _ = _get(base + "/?token=attacker-chosen-value", {"Authorization": f"Bearer {TOKEN}"})
+    assert code == 200 and "attacker-chosen-value" not in headers.get("Set-Cookie", "")
     code, headers, body = _get(base + "/app.js", {"Cookie": f"signvla_token={TOKEN}"})
     assert code == 200 and headers["Content-Type"].startswith("text/javascript")
     code, _, body = _get(base + "/health", {"Authorization": f"Bearer {TOKEN}"})
@@ -385,6 +388,7 @@ def test_bad_messages_get_errors_and_the_server_lives(served):
             (b"\x07junk", "frame header"),
             (FRAME_HEADER.pack(1, 5, 0.0) + b"\x00" * (limit + 1), f"limit is {limit}"),
             (FRAME_HEADER.pack(1, 6, 0.0) + b"GIF89a", "neither JPEG nor PNG"),
+            ("[" * 2000 + "]" * 2000, "nested too deeply"),  # closed the connection silently
         ]
         for msg, want in bad:
             ws.send(msg)
@@ -1081,3 +1085,39 @@ def test_cli_serves_the_page_and_reports_a_runtime_that_cannot_start(tmp_path):
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["ok"] is False and "missing.pt" in summary["error"]
     assert summary["connections"] == 1
+
+
+def test_without_a_token_only_requests_to_this_machine_are_answered():
+    """DNS rebinding: a page at evil.example whose name now points at 127.0.0.1 is same-origin
+    with itself; it must not get the page, /health or the WebSocket of a token-less server."""
+    from signvla.app.web.server import host_allowed
+
+    plain = ServeConfig(port=0)
+    for host in ("127.0.0.1:8765", "localhost:8765", "[::1]:8765", "LOCALHOST", "127.0.0.1"):
+        assert host_allowed({"Host": host}, plain), host
+    for host in ("evil.example:8765", "evil.example", "127.0.0.1.evil.example:1", ""):
+        assert not host_allowed({"Host": host}, plain), host
+    assert host_allowed({"Host": "evil.example:8765"}, ServeConfig(port=0, token=TOKEN))
+
+
+def test_a_capture_time_from_nowhere_does_not_stop_the_clock():
+    """One frame stamped 1e300 froze every later frame's time (1e297 + 1 ms == 1e297): such a
+    time is not believed, and the frames after it keep the page's own spacing."""
+    from signvla.app.web.state import WebApp
+
+    app = WebApp(ServeConfig(port=0))
+    try:
+        times = [app._clock(ms) for ms in (1000.0, 1033.0, 1e300, 1066.0, 1099.0, float("nan"))]
+    finally:
+        app.worker.shutdown()
+        app.landmarker.shutdown()
+    assert all(b > a for a, b in zip(times, times[1:], strict=False)), times
+    assert times[-1] < 1.0 and times[4] - times[3] == pytest.approx(0.033, abs=1e-6)
+
+
+def test_a_deeply_nested_control_message_is_an_error_not_a_lost_connection():
+    from signvla.app.web.protocol import parse_control
+    from signvla.errors import InputError
+
+    with pytest.raises(InputError, match="nested too deeply"):
+        parse_control("[" * 5000 + "]" * 5000, 1 << 20)

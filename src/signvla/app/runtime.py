@@ -17,6 +17,7 @@ control loop runs at 20 Hz of wall time and is never blocked by perception).
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections.abc import Callable, Iterable
@@ -126,8 +127,35 @@ def hold_action(last: np.ndarray | None, eef: np.ndarray | None = None,
     return a
 
 
+class _Preempted(Exception):
+    """STOP or a new instruction came while the policy was still thinking."""
+
+
+class _Busy(Exception):
+    """A call abandoned by a preemption has not returned yet: no second call is started on
+    the same client (a ZeroMQ socket used from two threads aborts the process)."""
+
+
+# how often a control step waiting for the policy looks at the slot (STOP's latency bound)
+PREEMPT_POLL_S = 0.02
+# one lock per policy object: a runtime that replaces another (the web page's Reset scene) may
+# share the policy while an abandoned call of the old one is still running on it
+_POLICY_LOCKS: dict[int, threading.Lock] = {}
+_LOCKS_GUARD = threading.Lock()
+
+
+def _policy_lock(policy) -> threading.Lock:
+    with _LOCKS_GUARD:
+        return _POLICY_LOCKS.setdefault(id(policy), threading.Lock())
+
+
 class RobotController:
-    """The control side: one :meth:`step` reads the slot, asks the policy, steps the env."""
+    """The control side: one :meth:`step` reads the slot, asks the policy, steps the env.
+
+    The policy runs on a worker thread of its own while the step watches the slot, so STOP (or
+    a new instruction) ends the step at once, holding, even when a remote policy is slow or
+    hung; the abandoned call's answer is dropped when it comes, and no other call starts on
+    that policy until it has."""
 
     def __init__(self, env, policy, slot: InstructionSlot, config: RuntimeConfig | None = None,
                  on_step: Callable[[ControlStep, dict], None] | None = None) -> None:
@@ -148,10 +176,48 @@ class RobotController:
         self.first_action_step: dict[int, int] = {}  # slot version -> first "act" step index
         suite = getattr(getattr(env, "task", None), "suite", "object")
         self.max_steps = self.config.max_steps or MAX_STEPS.get(suite, 300)
+        self._pool = None  # the policy's worker thread (made on first use)
+        self._pending = None  # the policy call in flight, if one was abandoned
+        self._needs_reset = False  # a new instruction's policy reset has not happened yet
+
+    def _call(self, fn, *args, version: int | None = None):
+        """``fn(*args)`` on the policy's worker thread, serialised per policy object; raises
+        :class:`_Preempted` when the slot moves on from ``version`` before it returns, and
+        :class:`_Busy` while an abandoned call is still running."""
+        from concurrent.futures import ThreadPoolExecutor
+        from concurrent.futures import TimeoutError as FutureTimeout
+
+        if self._pending is not None:
+            if not self._pending.done():
+                raise _Busy()
+            self._pending = None
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="policy")
+        lock = _policy_lock(self.policy)
+
+        def run():
+            with lock:
+                return fn(*args)
+
+        fut = self._pool.submit(run)
+        while True:
+            try:
+                return fut.result(timeout=PREEMPT_POLL_S)
+            except FutureTimeout:
+                if version is not None and self.slot.get().version != version:
+                    self._pending = fut
+                    raise _Preempted() from None
+
+    def close(self) -> None:
+        """Let go of the policy's worker thread (a call still running ends on its own)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
 
     def reset(self, init_state: int = 0) -> dict[str, Any]:
         self.obs = self.env.reset(init_state)
-        self.policy.reset()
+        with contextlib.suppress(_Busy):  # a call still running: the next instruction resets
+            self._call(self.policy.reset)
         self.steps.clear()
         self._queue.clear()
         self._version = -1
@@ -169,10 +235,11 @@ class RobotController:
     def index(self) -> int:
         return len(self.steps)
 
-    def _policy_action(self, instruction: str) -> np.ndarray:
+    def _policy_action(self, instruction: str, version: int) -> np.ndarray:
         if not self._queue:
             with self.timer.stage("policy"):
-                chunk = check_chunk(self.policy.infer(self.obs, instruction),
+                chunk = check_chunk(self._call(self.policy.infer, self.obs, instruction,
+                                               version=version),
                                     self.policy.metadata.name)
             n = self.config.replan_steps or int(
                 (self.policy.metadata.extra or {}).get("replan_steps") or len(chunk))
@@ -189,11 +256,16 @@ class RobotController:
             self._queue.clear()
             self._version = st.version
             self.steps_on_instruction = 0
-            if st.instruction is not None:
-                try:
-                    self.policy.reset()
-                except Exception as exc:  # a dead server must not stop the control loop
-                    self.faults.append(f"reset: {type(exc).__name__}: {exc}")
+            self._needs_reset = st.instruction is not None
+        if self._needs_reset and st.instruction is not None:
+            try:
+                self._call(self.policy.reset, version=st.version)
+                self._needs_reset = False
+            except (_Preempted, _Busy):
+                pass  # the step below holds; the reset is tried again before the policy acts
+            except Exception as exc:  # a dead server must not stop the control loop
+                self._needs_reset = False
+                self.faults.append(f"reset: {type(exc).__name__}: {exc}")
         error = None
         if self.index < self.config.wait_steps:
             mode, action = "wait", NOOP_ACTION.copy()
@@ -202,12 +274,21 @@ class RobotController:
             action = self._hold() if st.stopped else NOOP_ACTION.copy()
         elif self.steps_on_instruction >= self.max_steps:
             mode, action = "idle", self._hold()
+        elif self._needs_reset:  # never act on a new instruction with the old one's history
+            mode, action = "fault-hold", self._hold()
+            error = "the policy is still answering an abandoned call; holding"
         else:
             try:
-                action = self._policy_action(st.instruction)
+                action = self._policy_action(st.instruction, st.version)
                 mode = "act"
                 self.steps_on_instruction += 1
                 self.first_action_step.setdefault(st.version, self.index)
+            except _Preempted:  # STOP (or a new instruction) while the policy was thinking
+                self._queue.clear()
+                mode, action = ("stop-hold" if self.slot.get().stopped else "idle"), self._hold()
+            except _Busy:  # the abandoned call has not returned: hold, and call no one else
+                mode, action = ("stop-hold" if st.stopped else "fault-hold"), self._hold()
+                error = "the policy is still answering an abandoned call; holding"
             except Exception as exc:  # PolicyError, timeouts, bad replies: hold still
                 if isinstance(exc, KeyboardInterrupt):
                     raise
@@ -432,6 +513,7 @@ class LiveRuntime:
         self._stop.set()
         if self._control_thread is not None:
             self._control_thread.join(timeout=5)
+        self.controller.close()
         from signvla.stream.live import event_to_dict
 
         _finish(self.result, self.pipeline, self.controller)

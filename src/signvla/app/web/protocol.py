@@ -61,6 +61,8 @@ def parse_control(msg: str, max_bytes: int) -> dict:
         d = json.loads(msg)
     except ValueError as exc:
         raise InputError(f"control message is not JSON: {exc}") from None
+    except RecursionError:  # "[[[[...]]]]": valid JSON nested past Python's limit
+        raise InputError("control message is nested too deeply") from None
     if not isinstance(d, dict) or not isinstance(d.get("type"), str):
         raise InputError('control message must be a JSON object with a "type"')
     return d

@@ -41,6 +41,25 @@ STATIC_FILES = {  # URL path -> (file in signvla/app/static, content type)
     "/app.js": ("app.js", "text/javascript; charset=utf-8"),
     "/style.css": ("style.css", "text/css; charset=utf-8"),
 }
+# a page that froze or lost the network is noticed within PING_INTERVAL_S + PING_TIMEOUT_S and
+# the robot stopped (the browser answers pings below JavaScript, so a busy page still does);
+# at 20 + 20 s a frozen page's robot went on for ~48 s and finished its task
+PING_INTERVAL_S = 2.0
+PING_TIMEOUT_S = 4.0
+LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
+
+
+def host_allowed(headers, config) -> bool:
+    """Without a token, only requests addressed to this machine by a loopback name (or the
+    --host it was told) are answered: a web page that rebinds its own name to 127.0.0.1
+    (DNS rebinding) is same-origin with itself and would otherwise drive the robot."""
+    if config.token_required:
+        return True  # such a page has no token
+    host = (headers.get("Host") or "").strip().lower()
+    name = host[1:host.index("]")] if host.startswith("[") and "]" in host else \
+        host.rsplit(":", 1)[0] if host.count(":") == 1 else host
+    return name in (*LOOPBACK_NAMES, str(config.host).lower())
+
 SECURITY_HEADERS = {
     "Content-Security-Policy": ("default-src 'self'; img-src 'self' blob: data:; "
                                 "media-src 'self' blob: mediastream:; connect-src 'self' ws: wss:; "
@@ -90,6 +109,9 @@ class WebServer:
 
     def process_request(self, connection, request):
         path = urlsplit(request.path).path
+        if not host_allowed(request.headers, self.config):
+            return self._response(connection, 403, b"this server answers only to its own "
+                                  b"address (localhost / 127.0.0.1)\n", "text/plain; charset=utf-8")
         if path == "/ws":
             if not same_origin(request.headers):
                 return self._response(connection, 403, b"foreign Origin refused\n",
@@ -102,8 +124,8 @@ class WebServer:
             return self._response(connection, 401, body, "text/plain; charset=utf-8",
                                   {"WWW-Authenticate": 'Bearer realm="signvla"'})
         extra = {}
-        if q is not None and self.config.token_required:
-            extra["Set-Cookie"] = token_cookie(q)
+        if q is not None and self.config.token_required and tokens_equal(q, self.config.token):
+            extra["Set-Cookie"] = token_cookie(self.config.token)  # never a value the URL chose
         if path == "/health":
             body = message_json({"ok": True, "ready": self.app.runtime is not None,
                           "error": self.app.load_error,
@@ -345,7 +367,8 @@ class WebServer:
         hard = max(self.config.max_frame_bytes, self.config.max_text_bytes) + 64 * 1024
         self.server = await serve(self.handler, self.config.host, self.config.port,
                                   process_request=self.process_request, max_size=hard,
-                                  max_queue=16, ping_interval=20, ping_timeout=20)
+                                  max_queue=16, ping_interval=PING_INTERVAL_S,
+                                  ping_timeout=PING_TIMEOUT_S)
         self.port = self.server.sockets[0].getsockname()[1]
 
     async def stop(self) -> None:

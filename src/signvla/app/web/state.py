@@ -26,6 +26,9 @@ from signvla.app.web.wiring import build_runtime, task_spec
 from signvla.console import warn
 from signvla.errors import InputError
 
+# a frame whose capture time lies further than this from the page's first one is not believed
+# (see WebApp._clock): a page runs for days at most, its clock in milliseconds
+MAX_CLIENT_SPAN_MS = 1e9
 
 class WebApp:
     """State shared by all connections: one runtime, one sign-side worker thread, at most one
@@ -133,7 +136,9 @@ class WebApp:
             self._client_origin = (client_ms, self.last_t + 0.1 if self.last_t else 0.0)
         c0, s0 = self._client_origin
         t = s0 + (client_ms - c0) / 1000.0
-        if not np.isfinite(t) or t <= self.last_t:
+        if not np.isfinite(t) or abs(client_ms - c0) > MAX_CLIENT_SPAN_MS or t <= self.last_t:
+            # NaN, or a capture time from nowhere (1e300 froze every later frame's time):
+            # not believed, and it does not move the page's clock origin either
             t = self.last_t + 1e-3
         self.last_t = t
         return t
