@@ -391,3 +391,19 @@ def test_a_corpus_whose_videos_are_missing_says_so(tmp_path, capsys):
                  "--vocab", "all", "--json"])
     cap = capsys.readouterr()
     _check(code, cap.out, cap.err, ["video files were found", "00042"], True)
+
+
+def test_a_pickled_checkpoint_is_refused_without_advising_to_unpickle_it(tmp_path, capsys):
+    """torch's own error says to retry with weights_only=False (running the file's code)."""
+    import pickle
+
+    bad = tmp_path / "model.pt"
+    bad.write_bytes(pickle.dumps({"weights": [1, 2, 3], "cls": object}))
+    clip = tmp_path / "clip.npz"
+    import numpy as np
+
+    np.savez(clip, landmarks=np.zeros((8, 2, 21, 3), np.float32), present=np.ones((8, 2), bool))
+    code = main(["recognize", str(clip), "--checkpoint", str(bad), "--json"])
+    cap = capsys.readouterr()
+    _check(code, cap.out, cap.err, ["model.pt", "nothing is unpickled"], True)
+    assert "weights_only" not in cap.err and "weights_only" not in cap.out

@@ -63,10 +63,18 @@ def safe_torch_load(path: str | os.PathLike, what: str = "checkpoint") -> Any:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{what} not found: {path}")
+    import warnings
+
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # torch's notes on a foreign pickle's protocol: the
+            warnings.simplefilter("ignore")  # refusal below says what matters, in one line
+            return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # UnpicklingError, RuntimeError (bad zip), EOFError, ...
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if "weights_only" in first or "Weights only load failed" in first:
+            # torch's own text advises loading with weights_only=False: arbitrary code from a
+            # file. That is never the fix here, so it is not repeated.
+            first = "it holds objects other than tensors (a pickle), or is not a checkpoint"
         raise InputError(f"cannot read {what} {path}: {first[:300]} (only SignVLA checkpoints "
                          f"written by 'signvla train' load; nothing is unpickled)") from None
 
