@@ -16,7 +16,7 @@ import pytest
 zmq = pytest.importorskip("zmq", reason="pyzmq (signvla[remote]) not installed")
 
 from serving import serve_policy_subprocess  # noqa: E402
-from signvla.policy.base import NOOP_ACTION, PolicyError  # noqa: E402
+from signvla.policy.base import PolicyError, hold_action  # noqa: E402
 from signvla.policy.echo import EchoPolicy, expected_chunk  # noqa: E402
 from signvla.policy.gr00t import Gr00tClient, Gr00tServer  # noqa: E402
 from signvla.policy.remote import RemoteConfig, RemoteServerError  # noqa: E402
@@ -245,7 +245,7 @@ def test_server_killed_mid_episode_client_holds_and_reports(tmp_path):
         t0 = time.monotonic()
         held = [robot.act(obs, "pick up the milk") for _ in range(3)]
         assert time.monotonic() - t0 < 3 * 1.0 + 3  # each failed call ends within its timeout
-        assert all(np.array_equal(a, NOOP_ACTION) for a in held)
+        assert all(np.array_equal(a, hold_action(1.0)) for a in held)  # gripper kept closed
         assert len(faults) == 3 and "no reply to 'get_action' within 1s" in faults[0].error
         robot.reset()  # a new episode with the server still dead: held and reported, no raise
         assert len(faults) == 4 and "reset" in faults[-1].error

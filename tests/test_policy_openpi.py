@@ -22,7 +22,7 @@ from websockets.sync.client import connect  # noqa: E402
 from websockets.sync.server import serve  # noqa: E402
 
 from signvla.policy import codec_openpi  # noqa: E402
-from signvla.policy.base import NOOP_ACTION, PolicyError  # noqa: E402
+from signvla.policy.base import PolicyError, hold_action  # noqa: E402
 from signvla.policy.echo import EchoPolicy, expected_chunk  # noqa: E402
 from signvla.policy.openpi import OpenpiClient, OpenpiServer  # noqa: E402
 from signvla.policy.remote import RemoteConfig, RemoteServerError  # noqa: E402
@@ -211,7 +211,7 @@ def test_server_killed_mid_episode_client_holds_and_reports(tmp_path):
         proc.wait(10)
         held = [robot.act(obs, "pick up the milk") for _ in range(5)]
         # the first 4 still come from the chunk already received; then the robot holds still
-        assert np.array_equal(held[-1], NOOP_ACTION) and faults
+        assert np.array_equal(held[-1], hold_action(1.0)) and faults  # gripper kept closed
         assert "connection" in faults[0].error or "cannot connect" in faults[0].error
         client.close()
     finally:

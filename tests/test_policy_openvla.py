@@ -212,7 +212,7 @@ def test_server_killed_mid_episode_client_holds_and_reports(tmp_path):
     import time
     from pathlib import Path
 
-    from signvla.policy.base import NOOP_ACTION
+    from signvla.policy.base import hold_action
     from signvla.policy.wrappers import ChunkBroker, SafePolicy, SafetyConfig
 
     port_file = tmp_path / "port"
@@ -236,7 +236,8 @@ def test_server_killed_mid_episode_client_holds_and_reports(tmp_path):
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
         held = [robot.act(obs, "pick up the milk") for _ in range(3)]
-        assert all(np.array_equal(a, NOOP_ACTION) for a in held) and len(faults) == 3
+        # held still with the gripper as the last chunk left it (closed): nothing is dropped
+        assert all(np.array_equal(a, hold_action(1.0)) for a in held) and len(faults) == 3
         assert "openvla://" in faults[0].error
         client.close()
     finally:

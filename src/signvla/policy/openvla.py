@@ -199,6 +199,10 @@ class _DeadlineReader:
                 break
         return bytes(out)
 
+    def close(self) -> None:
+        """The server closes its reader when the connection ends (socketserver.finish)."""
+        self.raw.close()
+
     def read(self, n: int) -> bytes:
         out = bytearray()
         while len(out) < n:
@@ -350,6 +354,13 @@ class _Handler(BaseHTTPRequestHandler):
             obs.update(priv)
         except InputError as exc:
             self._error(HTTPStatus.UNPROCESSABLE_ENTITY, str(exc))
+            return
+        except (ValueError, TypeError, IndexError, KeyError, AttributeError, OverflowError) as exc:
+            # a field of the wrong kind (state "abc", a number for an image, inf in the state):
+            # the client hears why, the connection is answered, never dropped
+            self._error(HTTPStatus.UNPROCESSABLE_ENTITY,
+                        f"a request field has the wrong type or value ({type(exc).__name__}: "
+                        f"{exc})")
             return
         try:
             chunk = self.owner.infer_chunk(obs, instruction)
