@@ -27,6 +27,9 @@ from signvla.sim.base import NUM_WAIT_STEPS
 from signvla.sim.tabletop import CAMERAS, SimConfig
 
 MAX_CONSECUTIVE_POLICY_ERRORS = 20  # then the episode ends as a failure
+# ... or once failures in a row have gone on this long: a server that stopped answering costs
+# its client's timeout per call (30 s by default: 20 calls would be 10 minutes)
+MAX_FAILING_S = 60.0
 
 
 @dataclass
@@ -76,6 +79,7 @@ def run_episode(env, policy, init_state: int, instruction: str | None = None, *,
     frames: list[np.ndarray] = []
     want_video = video_path is not None
     success, steps, errors, streak, last_error = False, 0, 0, 0, None
+    gave_out, failing_since = False, 0.0
     gripper = float(NOOP_ACTION[6])  # the last commanded gripper: a failure holds it
     for t in range(num_wait_steps + max_steps):
         if t < num_wait_steps:
@@ -87,9 +91,13 @@ def run_episode(env, policy, init_state: int, instruction: str | None = None, *,
             except PolicyError as exc:
                 errors += 1
                 streak += 1
+                if streak == 1:
+                    failing_since = time.perf_counter()
                 last_error = str(exc)
                 action = hold_action(gripper)
-                if streak >= MAX_CONSECUTIVE_POLICY_ERRORS:
+                if streak >= MAX_CONSECUTIVE_POLICY_ERRORS or (
+                        streak > 1 and time.perf_counter() - failing_since >= MAX_FAILING_S):
+                    gave_out = True
                     break
             steps += 1
         prev = obs
@@ -109,7 +117,7 @@ def run_episode(env, policy, init_state: int, instruction: str | None = None, *,
         video = str(video_path)
     return EpisodeResult(task.suite, task.task_id, int(init_state), success, steps,
                          time.perf_counter() - t0, errors, last_error if not success else None, video,
-                         policy_gave_out=streak >= MAX_CONSECUTIVE_POLICY_ERRORS)
+                         policy_gave_out=gave_out)
 
 
 def _agent_frame(env, obs: dict) -> np.ndarray:
