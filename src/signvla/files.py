@@ -133,3 +133,24 @@ def output_lock(path: str | os.PathLike, flag: str) -> Iterator[None]:
                 os.unlink(lock)
     finally:
         os.close(fd)
+
+
+# files that say which signvla writer a folder belongs to
+OUTPUT_KINDS = {"splits.csv": "a sign data set", "synth.json": "a synthetic data set (signvla synth)",
+                "episodes.jsonl": "an evaluation (signvla sim eval)",
+                "meta/info.json": "a demo data set (signvla sim collect)",
+                "config.json": "a checkpoint or an evaluation"}
+
+
+def check_output_kind(out: str | os.PathLike | None, flag: str, own: tuple[str, ...]) -> None:
+    """Refuse an output folder that holds another writer's output (any marker of
+    :data:`OUTPUT_KINDS` but the writer's ``own``): writing into it would replace its files or
+    mix new ones into it."""
+    from signvla.errors import InputError
+
+    if out is None:
+        return
+    for marker, what in OUTPUT_KINDS.items():
+        if marker not in own and (Path(out) / marker).is_file():
+            raise InputError(f"{flag} {os.fspath(out)} holds {what} ({marker}); give it a "
+                             f"folder of its own")

@@ -6,11 +6,11 @@ expert's simulator-side labels) and ``serve-policy`` (any policy name, the scrip
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import Any
 
 from signvla.console import bar_factory, info
 from signvla.errors import InputError
+from signvla.files import check_output_kind
 from signvla.policy import cli as policy_cli
 from signvla.policy.base import PolicyError
 from signvla.policy.local_vla import cli as local_vla_cli
@@ -135,19 +135,6 @@ def cmd_sim(args: argparse.Namespace) -> dict[str, Any] | None:
     return sim_cli.run_env_subcommand(args)
 
 
-def _refuse_foreign(out: str | None, markers: dict[str, str]) -> None:
-    """An ``--out`` that holds another kind of output is refused before any episode (the
-    episode log and the demos would be mixed into a data set's folder)."""
-    if out is None:
-        return
-    for marker, what in markers.items():
-        if (Path(out) / marker).is_file():
-            raise InputError(f"--out {out} holds {what} ({marker}); give it a folder of its own")
-
-
-_DATA_SET = {"splits.csv": "a sign data set", "synth.json": "a synthetic data set"}
-
-
 def _eval(args: argparse.Namespace) -> dict[str, Any]:
     import os
 
@@ -156,7 +143,7 @@ def _eval(args: argparse.Namespace) -> dict[str, Any]:
 
     os.environ.setdefault("MUJOCO_GL", "egl")
     check_suite_tasks(args.suite, args.tasks)
-    _refuse_foreign(args.out, {**_DATA_SET, "meta/info.json": "a demo data set (sim collect)"})
+    check_output_kind(args.out, "--out", own=("episodes.jsonl", "config.json"))
     cfg = EvalConfig(suites=args.suite, policy=args.policy, episodes=args.episodes, tasks=args.tasks,
                      workers=args.workers, ray=args.ray, max_steps=args.max_steps,
                      num_wait_steps=NUM_WAIT_STEPS if args.wait_steps is None else args.wait_steps,
@@ -190,7 +177,7 @@ def _collect(args: argparse.Namespace) -> dict[str, Any]:
 
     os.environ.setdefault("MUJOCO_GL", "egl")
     check_suite_tasks(args.suite, args.tasks)
-    _refuse_foreign(args.out, {**_DATA_SET, "episodes.jsonl": "an evaluation (sim eval)"})
+    check_output_kind(args.out, "--out", own=("meta/info.json",))
     if args.beta and not args.learner:
         raise InputError(f"--beta {args.beta} is DAgger's mixing probability; it needs --learner")
     if args.last is not None and args.episodes is not None:

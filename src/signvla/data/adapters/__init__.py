@@ -12,6 +12,7 @@ from typing import Any
 
 from signvla.data.adapters.common import AdapterConfig, load_gloss_map, normalize_gloss
 from signvla.data.layouts import guess_kind
+from signvla.files import check_output_kind
 
 ADAPTERS: dict[str, tuple[str, str]] = {
     "asl-citizen": ("signvla.data.adapters.asl_citizen", "ASL Citizen: splits/{train,val,test}.csv + videos/"),
@@ -29,25 +30,6 @@ DEFAULT_SPLITS = {"asl-citizen": "keep", "wlasl": "signer", "gislr": "signer", "
                   "npy": "signer"}
 
 
-# files that say a folder belongs to another signvla writer (a converted data set may be
-# converted again into its own folder, and extraction's landmarks/ in it is kept)
-FOREIGN_MARKERS = {"synth.json": "a synthetic data set (signvla synth)",
-                   "episodes.jsonl": "an evaluation (signvla sim eval)",
-                   "meta/info.json": "a demo data set (signvla sim collect)",
-                   "config.json": "a checkpoint or an evaluation"}
-
-
-def check_out_folder(out: Path) -> None:
-    """Refuse an ``--out`` that holds another kind of output: converting into it would replace
-    its ``splits.csv`` or mix files into it."""
-    for marker, what in FOREIGN_MARKERS.items():
-        if (out / marker).is_file():
-            from signvla.errors import InputError
-
-            raise InputError(f"--out {out} holds {what} ({marker}); give the converted data set "
-                             f"a folder of its own")
-
-
 def convert(kind: str, root: str | Path, out: str | Path,
             config: AdapterConfig | None = None) -> dict[str, Any]:
     """Run adapter ``kind`` on ``root``, writing the dataset to ``out``; the report dict."""
@@ -55,11 +37,11 @@ def convert(kind: str, root: str | Path, out: str | Path,
         raise KeyError(f"unknown dataset kind {kind!r}; choose one of: {', '.join(ADAPTERS)}")
     mod = importlib.import_module(ADAPTERS[kind][0])
     out = Path(out)
-    check_out_folder(out)
+    check_output_kind(out, "--out", own=("splits.csv",))  # a converted set may be redone
     out.mkdir(parents=True, exist_ok=True)
     return mod.convert(Path(root), out, config or AdapterConfig(splits=DEFAULT_SPLITS[kind]))
 
 
-__all__ = ["ADAPTERS", "AdapterConfig", "DEFAULT_SPLITS", "check_out_folder", "convert", "guess_kind", "load_gloss_map",
+__all__ = ["ADAPTERS", "AdapterConfig", "DEFAULT_SPLITS", "convert", "guess_kind", "load_gloss_map",
            "normalize_gloss"]
 
