@@ -218,3 +218,21 @@ def test_server_killed_mid_episode_client_holds_and_reports(tmp_path):
         if proc.poll() is None:
             proc.kill()
         proc.wait(10)
+
+
+def test_a_client_that_never_sends_frees_its_slot_after_the_idle_timeout():
+    """Five silent (authenticated) clients held --max-connections forever: the server now
+    closes a connection idle past ServerLimits.idle_timeout_s, as its HTTP peers do."""
+    from signvla.policy.serving import ServerLimits
+
+    with OpenpiServer(EchoPolicy(horizon=10), "127.0.0.1", 0,
+                      limits=ServerLimits(idle_timeout_s=1.0, max_connections=1)) as server:
+        with connect(f"ws://127.0.0.1:{server.port}", open_timeout=10) as ws:
+            ws.recv(timeout=10)  # the metadata frame
+            t0 = time.monotonic()
+            with pytest.raises(ConnectionClosed) as ei:
+                ws.recv(timeout=10)
+            assert time.monotonic() - t0 < 5 and ei.value.rcvd.code == 1001
+        client = OpenpiClient("127.0.0.1", server.port, RemoteConfig(timeout_s=5))
+        assert client.infer(libero_obs(), "pick").shape == (10, 7)  # the slot is free again
+        client.close()

@@ -267,7 +267,13 @@ class OpenpiServer(PolicyServerBase):
             ws.send(codec.packb(self.metadata_frame()))
             while not self._stop.is_set():
                 try:
-                    msg = ws.recv()
+                    # a client that holds its connection and never sends frees its slot after
+                    # the idle timeout (ServerLimits.idle_timeout_s), as an HTTP keep-alive does
+                    msg = ws.recv(timeout=self.limits.idle_timeout_s)
+                except TimeoutError:
+                    ws.close(CloseCode.GOING_AWAY, "idle: no request within "
+                                                   f"{self.limits.idle_timeout_s:g} s")
+                    return
                 except self._ws_mod.ConnectionClosed:
                     return
                 start = time.monotonic()

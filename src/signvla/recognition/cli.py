@@ -296,6 +296,13 @@ def cmd_recognize(args: argparse.Namespace) -> dict[str, Any]:
 
     if args.top < 1:
         raise InputError(f"--top must be >= 1, got {args.top}")
+    from signvla.recognition.predict import is_landmark_input
+
+    if args.extractor != "hands" and is_landmark_input(args.clip):
+        raise InputError(f"--extractor applies to videos; {args.clip} holds landmarks already")
+    if args.hand != "right" and not str(args.clip).endswith(".npy") and \
+            not (Path(args.clip).is_dir() and any(Path(args.clip).glob("*.npy"))):
+        raise InputError(f"--hand applies to one-hand .npy vectors; {args.clip} is not one")
     size = None
     if args.image_size is not None:
         from signvla.data.adapters.common import frame_size

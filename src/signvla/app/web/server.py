@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import threading
 import time
 from importlib import resources
@@ -273,7 +274,9 @@ class WebServer:
             elif kind == "hello":
                 await self._send(ws, app.welcome())
             elif kind == "ping":
-                await self._send(ws, {"type": "pong", "t": d.get("t")})
+                t = d.get("t")  # echoed for the page's round-trip time: only a real number
+                ok = isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t)
+                await self._send(ws, {"type": "pong", "t": t if ok else None})
             else:
                 await self._error(ws, f"unknown message type {kind!r}; choose one of: hello, "
                                       f"yes, no, stop, gloss, reset, hand, ping")
