@@ -57,18 +57,18 @@ def test_recipe_help_lists_the_recipes_without_heavy_imports():
     (["signs", "--real", "x", "--no-real"], "--real and --no-real exclude each other"),
     (["alphabet", "--real", "x", "--no-real"], "--real and --no-real exclude each other"),
     (["commands", "--seeds", "0,x"], "--seeds '0,x': write integers separated by commas"),
-    (["commands", "--seeds", "1,1"], "EmbeddedRecipe.seeds must be distinct integers >= 0"),
+    (["commands", "--seeds", "1,1"], "--seeds must be distinct integers >= 0"),
     (["signs", "--seeds", "1"], "--seeds applies to the commands and alphabet recipes"),
-    (["signs", "--domain-prior", "-1"], "LiveRecipe.domain_prior must be a number >= 0, got -1"),
-    (["signs", "--domain-prior", "nan"], "LiveRecipe.domain_prior must be a number >= 0, got nan"),
+    (["signs", "--domain-prior", "-1"], "--domain-prior must be a number >= 0, got -1"),
+    (["signs", "--domain-prior", "nan"], "--domain-prior must be a number >= 0, got nan"),
     (["commands", "--domain-prior", "1"], "--domain-prior applies to the signs recipe"),
     (["alphabet", "--domain-mask"], "--domain-mask applies to the signs recipe"),
     (["commands", "--domain-adversarial", "0.3"], "--domain-adversarial applies to the signs"),
     (["signs", "--domain-adversarial", "-1"],
-     "LiveRecipe.domain_adversarial must be a number >= 0, got -1"),
+     "--domain-adversarial must be a number >= 0, got -1"),
     (["commands", "--real-hands-p", "0.5"], "--real-hands-p applies to the signs recipe"),
     (["signs", "--real-hands", "x", "--real-hands-p", "0"],
-     "LiveRecipe.real_hands_p must be in (0, 1], got 0.0"),
+     "--real-hands-p must be in (0, 1], got 0.0"),
 ])
 def test_bad_recipe_options_are_one_line_errors(argv, needle):
     r = _signvla("recipe", *argv, "--json", "--smoke", "--work", "unused")
