@@ -18,7 +18,7 @@ from signvla.procs import process_pool
 def _gone(pid: int) -> bool:
     try:
         state = Path(f"/proc/{pid}/status").read_text()
-    except FileNotFoundError:
+    except (FileNotFoundError, ProcessLookupError):  # reaped between open and read
         return True
     return "\nState:\tZ" in state  # a zombie has exited; only its parent's wait is missing
 
