@@ -1121,3 +1121,164 @@ def test_a_deeply_nested_control_message_is_an_error_not_a_lost_connection():
 
     with pytest.raises(InputError, match="nested too deeply"):
         parse_control("[" * 5000 + "]" * 5000, 1 << 20)
+
+
+@pytest.fixture()
+def loading_server():
+    """A real server whose runtime is still loading (it fails when the test lets it): the
+    HTTP and WebSocket rules before any robot exists."""
+    pytest.importorskip("websockets", reason="the web app needs websockets (extra 'web')")
+    import threading
+
+    from signvla.app.web import ServerHandle
+
+    gate = threading.Event()
+
+    def slow_runtime(config):
+        gate.wait(60)
+        raise RuntimeError("this test's runtime never starts")
+
+    h = ServerHandle(ServeConfig(port=0, token=TOKEN), runtime_factory=slow_runtime)
+    yield h
+    gate.set()
+    h.stop()
+
+
+@pytest.mark.network
+def test_only_get_is_served(loading_server):
+    import socket
+
+    for method in ("POST", "PUT", "DELETE", "PATCH", "HEAD"):
+        with socket.create_connection(("127.0.0.1", loading_server.port), timeout=10) as s:
+            s.sendall(f"{method} /?token={TOKEN} HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+                      f"Content-Length: 0\r\n\r\n".encode())
+            head = s.recv(4096).decode("latin-1")
+        assert head.startswith("HTTP/1.1 405"), (method, head[:80])
+        assert "\r\nAllow: GET\r\n" in head, head
+    assert _get(f"{loading_server.url}health?token={TOKEN}")[0] == 200
+
+
+@pytest.mark.network
+def test_a_wrong_query_token_on_the_websocket_is_refused_at_once(loading_server):
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+
+    t0 = time.monotonic()
+    with connect(f"ws://127.0.0.1:{loading_server.port}/ws?token=wrong-token-000",
+                 open_timeout=20) as ws:
+        assert "wrong token" in json.loads(ws.recv(timeout=20))["error"]
+        with pytest.raises(ConnectionClosed) as ei:
+            ws.recv(timeout=20)
+    assert ei.value.rcvd.code == 1008
+    assert time.monotonic() - t0 < 5  # it waited 10 s for a hello it would never believe
+
+
+@pytest.mark.network
+def test_a_page_that_leaves_while_the_runtime_loads_frees_the_slot(loading_server):
+    """The slot was held until the load ended, and the next page was told "busy"."""
+    h = loading_server
+    with _ws(h) as ws:
+        assert _recv_json(ws, "welcome")["ready"] is False
+        assert h.app.active is not None
+    _wait_idle(h, timeout=5)
+    with _ws(h) as ws:  # the next page is the controlling one, not refused as a second page
+        assert _recv_json(ws, "welcome")["ready"] is False
+        assert h.app.active is not None
+
+
+def test_the_summary_keeps_every_scene_and_every_page():
+    from signvla.app.web.cli import summary_lines
+
+    ins = {"instruction": "pick up the butter and place it in the basket", "step": 12}
+    run = {"glosses": ["PICK", "BUTTER", "YES"],
+           "scenes": [{"instructions": [ins], "success": True, "success_step": 300,
+                       "control_steps": 310},
+                      {"instructions": [], "success": False, "control_steps": 40}]}
+    lines = summary_lines({"uptime_s": 9, "connections": 2, "frames": 5, "stops": 0,
+                           "run": run})
+    assert "scene 1 of 2: instruction at step 12: pick up the butter" in "\n".join(lines)
+    assert "scene 1 of 2: task done: yes (control step 300); 310 control steps" in lines
+    assert "scene 2 of 2: task done: no; 40 control steps" in lines
+    one = summary_lines({"uptime_s": 9, "connections": 1, "frames": 5, "stops": 0,
+                         "run": {"glosses": [], "scenes": [run["scenes"][0]]}})
+    assert "task done: yes (control step 300); 310 control steps" in one
+
+
+@pytest.mark.network
+@pytest.mark.sim
+@pytest.mark.mediapipe
+@pytest.mark.slow
+def test_stop_right_behind_a_reset_is_applied_at_once_and_the_scene_is_remembered(served):
+    """Control messages were read one at a time: a STOP sent behind Reset scene waited for the
+    whole reset. The reset is held here (a gate around the real one) to make that certain."""
+    import threading
+
+    _wait_idle(served)
+    app = served.app
+    real_reset, gate, started = app.reset_scene, threading.Event(), threading.Event()
+
+    def held_reset():
+        started.set()
+        gate.wait(30)
+        return real_reset()
+
+    app.reset_scene = held_reset
+    try:
+        with _ws(served) as ws:
+            _recv_json(ws, "welcome")
+            for g in COMMAND.split():
+                ws.send(json.dumps({"type": "gloss", "gloss": g}))
+            end = time.monotonic() + 20
+            while app.runtime.slot.get().instruction != INSTRUCTION:
+                assert time.monotonic() < end, "typed command + YES never reached the slot"
+                time.sleep(0.05)
+            stops, scenes = app.stats["stops"], len(app.scenes)
+            ws.send(json.dumps({"type": "reset"}))
+            assert started.wait(20)
+            ws.send(json.dumps({"type": "stop"}))
+            end = time.monotonic() + 10
+            while app.stats["stops"] == stops:
+                assert time.monotonic() < end, "STOP waited behind the reset"
+                time.sleep(0.02)
+            assert app.runtime.slot.get().stopped and not gate.is_set()
+            gate.set()
+            state = _recv_json(ws, "state")
+            while not any(e["event"] == "SceneReset" for e in state["events"]):
+                state = _recv_json(ws, "state")
+    finally:
+        app.reset_scene = real_reset
+        gate.set()
+    assert len(app.scenes) == scenes + 1
+    assert any(i["instruction"] == INSTRUCTION for i in app.scenes[-1]["instructions"])
+
+
+@pytest.mark.network
+def test_a_second_ctrl_c_while_the_runtime_loads_still_prints_the_summary():
+    """The first Ctrl-C waits for the runtime to finish loading so that it can be closed; a
+    second one used to end the process in that wait with no summary (and exit 130)."""
+    pytest.importorskip("websockets", reason="the web app needs websockets (extra 'web')")
+    import signal
+
+    env = {**os.environ, "SIGNVLA_NO_PROGRESS": "1"}
+    env.pop("SIGNVLA_WEB_TOKEN", None)
+    proc = subprocess.Popen([sys.executable, "-m", "signvla.cli", "serve", "--port", "0",
+                             "--json"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        line = ""
+        end = time.monotonic() + 60
+        while "http://" not in line and time.monotonic() < end and proc.poll() is None:
+            line = proc.stderr.readline()
+        assert "http://" in line, "serve never printed its URL"
+        proc.send_signal(signal.SIGINT)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert "served" in err and "Traceback" not in err, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert proc.returncode == (0 if summary["ok"] else 1), (proc.returncode, summary)
+    if summary["started"] is False:
+        assert "still starting" in err

@@ -73,13 +73,21 @@ def summary_lines(result: dict) -> list[str]:
              f"{result['frames']} camera frames, {result['stops']} STOP(s)"]
     if result.get("error"):
         lines.append(f"the runtime did not start: {result['error']}")
+    elif result.get("started") is False:
+        lines.append("stopped while the runtime was still starting (nothing ran)")
     if run:
         glosses = " ".join(run.get("glosses") or []) or "(none)"
         lines.append(f"signs read: {glosses}")
-        for ins in run.get("instructions") or []:
-            lines.append(f"instruction at step {ins.get('step')}: {ins.get('instruction')}")
-        done = (f"yes (control step {run.get('success_step')})" if run.get("success") else "no")
-        lines.append(f"task done: {done}; {run.get('control_steps', 0)} control steps")
+        scenes = run.get("scenes") or [run]
+        for k, scene in enumerate(scenes, 1):
+            head = f"scene {k} of {len(scenes)}: " if len(scenes) > 1 else ""
+            for ins in scene.get("instructions") or []:
+                lines.append(f"{head}instruction at step {ins.get('step')}: "
+                             f"{ins.get('instruction')}")
+            done = (f"yes (control step {scene.get('success_step')})" if scene.get("success")
+                    else "no")
+            lines.append(f"{head}task done: {done}; {scene.get('control_steps') or 0} control "
+                         f"steps")
     return lines
 
 
@@ -129,12 +137,33 @@ def cmd_serve(args: argparse.Namespace) -> dict:
         info("stopping")
     except OSError as exc:
         raise SignVLAError(f"cannot listen on {config.host}:{config.port}: {exc}") from None
-    app.ready.wait(60)
-    result = app.close() or {}
+    # Closing the robot is bounded (the load: 60 s at most; the control thread: 5 s): a second
+    # Ctrl-C stops waiting for a runtime still loading, and the summary is still printed; a
+    # third leaves at once.
+    hurry = threading.Event()
+
+    def _again(signum, frame) -> None:
+        if hurry.is_set():
+            raise KeyboardInterrupt
+        hurry.set()
+        warn("stopping: closing the robot first, then the summary (Ctrl-C again to leave now)")
+
+    prev = None
+    with contextlib.suppress(ValueError):  # not the main thread: no handler of our own
+        prev = signal.signal(signal.SIGINT, _again)
+    try:
+        end = time.monotonic() + 60
+        while not app.ready.wait(0.1) and not hurry.is_set() and time.monotonic() < end:
+            pass
+        loaded = app.ready.is_set()
+        result = app.close() or {}
+    finally:
+        if prev is not None:
+            signal.signal(signal.SIGINT, prev)
     summary = {"ok": app.load_error is None, "host": config.host, "port": web.port,
                "uptime_s": round(time.monotonic() - t0, 1), "connections": app.connections,
                "frames": app.stats["frames"], "stops": app.stats["stops"],
-               "error": app.load_error, "run": result}
+               "error": app.load_error, "run": result, "started": loaded}
     for line in summary_lines(summary):
         info(line)
     if app.load_error is not None:  # the page said so while it ran; the exit says it too

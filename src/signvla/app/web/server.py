@@ -85,6 +85,7 @@ class WebServer:
         self.server = None
         self.loop: asyncio.AbstractEventLoop | None = None
         self.port: int | None = None
+        self._background: set[asyncio.Task] = set()  # replies still being worked on (reset)
 
     # -- HTTP
     def _response(self, connection, status: int, body: bytes, ctype: str, extra=None):
@@ -110,6 +111,11 @@ class WebServer:
 
     def process_request(self, connection, request):
         path = urlsplit(request.path).path
+        method = getattr(request, "method", "GET") or "GET"
+        if method != "GET":  # the page, /health and the WebSocket are read-only GETs
+            return self._response(connection, 405, f"405: {method} is not served here; this "
+                                  f"server answers GET only\n".encode(),
+                                  "text/plain; charset=utf-8", {"Allow": "GET"})
         if not host_allowed(request.headers, self.config):
             return self._response(connection, 403, b"this server answers only to its own "
                                   b"address (localhost / 127.0.0.1)\n", "text/plain; charset=utf-8")
@@ -152,6 +158,8 @@ class WebServer:
             return True
         if presents_token(req.path, req.headers, self.config.token):
             return True
+        if query_token(req.path) is not None:
+            return False  # a wrong ?token= is refused at once, not after the hello wait
         # Otherwise the first message must be {"type": "hello", "token": ...} within 10 s.
         try:
             msg = await asyncio.wait_for(ws.recv(), timeout=10)
@@ -187,7 +195,16 @@ class WebServer:
         try:
             if not app.ready.is_set():
                 await self._send(ws, app.welcome())  # ready: false -> the page says "starting"
-                await loop.run_in_executor(None, app.ready.wait)
+                # A page that leaves while the runtime loads gives its slot back at once (it
+                # was held until the load ended, and the next page was told "busy").
+                gone = asyncio.ensure_future(ws.wait_closed())
+                try:
+                    while not app.ready.is_set() and not gone.done():
+                        await asyncio.wait({gone}, timeout=0.1)
+                finally:
+                    gone.cancel()
+                if not app.ready.is_set():
+                    return
             await loop.run_in_executor(app.worker, app.new_session)
             await self._send(ws, app.welcome())
             queue: asyncio.Queue = asyncio.Queue(maxsize=max(4, 2 * self.config.max_in_flight))
@@ -266,8 +283,11 @@ class WebServer:
                 out = await loop.run_in_executor(app.worker, app.feed_gloss, g)
                 await self._send(ws, out)
             elif kind == "reset":
-                out = await loop.run_in_executor(app.worker, app.reset_scene)
-                await self._send(ws, out)
+                # Seconds of MuJoCo work on the sign-side thread: answered from a task, so a
+                # STOP right behind it is read and applied at once, not after the reset.
+                task = asyncio.create_task(self._reset(ws))
+                self._background.add(task)
+                task.add_done_callback(self._background.discard)
             elif kind == "hand":
                 out = await loop.run_in_executor(app.worker, app.set_left_handed, d.get("left"))
                 await self._send(ws, out)
@@ -284,6 +304,16 @@ class WebServer:
             await self._error(ws, str(exc), about=kind)
         except Exception as exc:  # a bug must not take the server down; say what happened
             await self._error(ws, f"{kind} failed: {type(exc).__name__}: {exc}", about=kind)
+
+    async def _reset(self, ws) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            out = await loop.run_in_executor(self.app.worker, self.app.reset_scene)
+            await self._send(ws, out)
+        except InputError as exc:
+            await self._error(ws, str(exc), about="reset")
+        except Exception as exc:
+            await self._error(ws, f"reset failed: {type(exc).__name__}: {exc}", about="reset")
 
     async def _frames(self, ws, queue: asyncio.Queue) -> None:
         """Frames in order through two stages: decode + MediaPipe on ``app.landmarker``, the

@@ -30,6 +30,12 @@ from signvla.errors import InputError
 # (see WebApp._clock): a page runs for days at most, its clock in milliseconds
 MAX_CLIENT_SPAN_MS = 1e9
 
+def scene_record(result: dict) -> dict:
+    """What one scene (from a start or a Reset scene to the next) did, for the summary."""
+    keys = ("instructions", "stops", "success", "success_step", "control_steps", "faults")
+    return {k: result.get(k) for k in keys}
+
+
 class WebApp:
     """State shared by all connections: one runtime, one sign-side worker thread, at most one
     controlling page."""
@@ -53,6 +59,10 @@ class WebApp:
         self.frames_bad = 0
         self.started = time.monotonic()
         self.stats = {"frames": 0, "errors": 0, "stops": 0}
+        # what the summary must not forget: scenes ended by Reset scene, and the signs read by
+        # pages that have since disconnected (a new page starts a fresh sign side)
+        self.scenes: list[dict] = []
+        self.earlier_commits: list[dict] = []
 
     # -- lifecycle
     def load(self) -> None:
@@ -71,12 +81,15 @@ class WebApp:
         self.runtime = None
         if rt is None:
             return None
-        result = rt.close()
+        result = rt.close().to_dict()
         with contextlib.suppress(Exception):
             rt.controller.env.close()
         with contextlib.suppress(Exception):
             rt.pipeline.extractor.close()
-        return result.to_dict()
+        result["commits"] = self.earlier_commits + result["commits"]
+        result["glosses"] = [c["gloss"] for c in result["commits"]]
+        result["scenes"] = [*self.scenes, scene_record(result)]
+        return result
 
     # -- descriptions
     def task_info(self) -> dict:
@@ -150,6 +163,7 @@ class WebApp:
         self.typed = []
         if rt is None:
             return
+        self.earlier_commits.extend(c.to_dict() for c in rt.pipeline.commits)
         rt.pipeline.reset()
         if rt.pipeline.session is not None:
             rt.pipeline.session.reset()
@@ -282,7 +296,7 @@ class WebApp:
         old = self.runtime
         if old is None:
             raise InputError(self.load_error or "the runtime is still starting")
-        old.close()
+        self.scenes.append(scene_record(old.close().to_dict()))
         new = LiveRuntime(old.pipeline, old.controller, render_every=old.render_every)
         # back to the start: no instruction and not STOPPED (the page then shows "waiting for a
         # command"), and the session forgets a half-signed or pending command
@@ -295,4 +309,4 @@ class WebApp:
                 "state": self.session_state()}
 
 
-__all__ = ["WebApp"]
+__all__ = ["WebApp", "scene_record"]
