@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import base64
 import http.client
+import json
 import os
 import socket
 import struct
 import threading
+import time
 
 import msgpack
 import numpy as np
@@ -244,6 +246,21 @@ def test_our_server_accepts_robot_py_observations_and_jpeg_lists():
             reply = codec.unpackb(peer.call(codec.packb({"endpoint": "get_action", "data": {
                 "observations": {**flat, "video.image": [b"\xff\xd8junk"]}, "config": None}})))
             assert "JPEG" in reply["error"]
+            # each key within its limits, the request not: 2 keys x 64 frames of 4096x4096 would
+            # decode to 6 GiB from 33 MB (all their headers are read first)
+            big = np.zeros((4096, 4096, 3), np.uint8)
+            tiny_big = _jpeg(big)
+            assert len(tiny_big) < 600_000
+            many = {f"video.cam{k}": [tiny_big] * 64 for k in range(2)}
+            t0 = time.monotonic()
+            reply = codec.unpackb(peer.call(codec.packb({"endpoint": "get_action", "data": {
+                "observations": {**flat, **many}, "config": None}})))
+            assert "would decode to" in reply["error"] and "per request" in reply["error"]
+            assert time.monotonic() - t0 < 5  # refused from the headers, nothing decoded
+            # and the server still serves the honest request
+            reply = codec.unpackb(peer.call(codec.packb(
+                {"endpoint": "get_action", "data": {"observations": flat, "config": None}})))
+            assert reply["action.x"].shape == (16, 1)
         finally:
             peer.close()
 
@@ -331,6 +348,57 @@ def test_openvla_upstream_error_style():
         with pytest.raises(RemoteServerError, match='replied "error"'):
             client.act_raw({"instruction": "x"})
         client.close()
+
+
+def _raw_reply(port: int, request: bytes) -> bytes:
+    with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+        s.sendall(request)
+        data = b""
+        while True:
+            chunk = s.recv(65536)
+            if not chunk:
+                return data
+            data += chunk
+            head, _, body = data.partition(b"\r\n\r\n")
+            n = [int(line.split(b":")[1]) for line in head.split(b"\r\n")
+                 if line.lower().startswith(b"content-length:")]
+            if n and len(body) >= n[0]:
+                return data
+
+
+def test_every_refusal_of_the_openvla_server_is_json():
+    """PUT, DELETE, HEAD got http.server's HTML "501 Unsupported method" page; a client that
+    reads JSON errors choked on it."""
+    from signvla.policy.openvla import OpenvlaClient, OpenvlaServer
+
+    with OpenvlaServer(EchoPolicy(horizon=1), "127.0.0.1", 0) as server:
+        for method in ("PUT", "DELETE", "PATCH", "OPTIONS"):
+            r = _raw_reply(server.port, f"{method} /act HTTP/1.1\r\nHost: x\r\n"
+                                         f"Content-Length: 2\r\n\r\n{{}}".encode())
+            head, _, body = r.partition(b"\r\n\r\n")
+            assert head.startswith(b"HTTP/1.1 405") and b"\r\nAllow: GET, POST" in head, r
+            assert b"application/json" in head and method in json.loads(body)["error"]
+        r = _raw_reply(server.port, b"FOO /act HTTP/1.1\r\nHost: x\r\n\r\n")
+        head, _, body = r.partition(b"\r\n\r\n")
+        assert head.startswith(b"HTTP/1.1 501") and "FOO" in json.loads(body)["error"]
+        r = _raw_reply(server.port, b"GET /" + b"a" * 70000 + b" HTTP/1.1\r\n\r\n")
+        head, _, body = r.partition(b"\r\n\r\n")
+        assert head.startswith(b"HTTP/1.1 414") and "error" in json.loads(body)
+        client = OpenvlaClient("127.0.0.1", server.port, RemoteConfig(timeout_s=5))
+        assert client.infer(libero_obs(), "pick up the milk").shape[-1] == 7  # still serving
+        client.close()
+
+
+def test_the_openpi_server_answers_every_plain_http_request():
+    from signvla.policy.openpi import OpenpiServer
+
+    with OpenpiServer(EchoPolicy(horizon=1), "127.0.0.1", 0) as server:
+        for req in (b"POST / HTTP/1.1\r\nHost: x\r\nContent-Length: 0\r\n\r\n",
+                    b"DELETE /healthz HTTP/1.1\r\nHost: x\r\n\r\n"):
+            head = _raw_reply(server.port, req).partition(b"\r\n\r\n")[0]
+            assert head.startswith(b"HTTP/1.1 405") and b"\r\nAllow: GET" in head, head
+        r = _raw_reply(server.port, b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+        assert r.startswith(b"HTTP/1.1 200") and r.endswith(b"OK\n")
 
 
 def _ws_handshake(port) -> socket.socket:

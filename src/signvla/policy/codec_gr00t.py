@@ -263,6 +263,8 @@ def modality_config(value: Any) -> ModalityConfig:
 # file claiming huge dimensions (a "decompression bomb") can make us allocate.
 MAX_JPEG_SIDE = 4096
 MAX_JPEG_FRAMES = 64  # frames per video key (N1.5 LIBERO sends 1)
+# decoded frames of one request, all video keys (LIBERO: 2 cameras x 1 frame of 256x256 = 0.4 MB)
+MAX_JPEG_DECODED_BYTES = 256 << 20
 
 
 def jpeg_size(data: bytes) -> tuple[int, int]:
@@ -288,22 +290,16 @@ def jpeg_size(data: bytes) -> tuple[int, int]:
     raise CodecError("gr00t video frame: JPEG has no frame header")
 
 
-def decode_jpeg_video(frames: Any, key: str) -> Any:
-    """N1.5 ``robot.py``'s ``encode_video`` form: a list of JPEG-encoded frames -> (T, H, W, 3)
-    uint8, decoded with OpenCV like the peer encoded them (so channel order round-trips).
-    Dimensions are checked in the header before anything is decoded. A list of arrays (that
-    server's ``encode_video=False`` peers) is stacked as upstream does."""
+def _jpeg_headers(frames: Any, key: str) -> list[tuple[int, int]] | None:
+    """Each JPEG frame's (height, width) from its header, checked; None for a list of arrays
+    (that server's ``encode_video=False`` peers), which needs no decoding."""
     if not frames:
         raise CodecError(f"gr00t {key}: empty frame list")
     if len(frames) > MAX_JPEG_FRAMES:
         raise CodecError(f"gr00t {key}: {len(frames)} frames exceed the limit of {MAX_JPEG_FRAMES}")
     if not any(isinstance(f, (bytes, bytearray)) for f in frames):
-        return np.stack([np.asarray(f) for f in frames]) if all(
-            isinstance(f, np.ndarray) for f in frames) else frames
-    from signvla._optional import require
-
-    cv2 = require("cv2", extra="vision", purpose="decoding JPEG video frames")
-    out = []
+        return None
+    sizes = []
     for i, f in enumerate(frames):
         if not isinstance(f, (bytes, bytearray)):
             raise CodecError(f"gr00t {key}[{i}]: mixed JPEG bytes and {type(f).__name__}")
@@ -311,10 +307,60 @@ def decode_jpeg_video(frames: Any, key: str) -> Any:
         if not (0 < h <= MAX_JPEG_SIDE and 0 < w <= MAX_JPEG_SIDE):
             raise CodecError(f"gr00t {key}[{i}]: JPEG of {w}x{h} pixels exceeds "
                              f"{MAX_JPEG_SIDE}x{MAX_JPEG_SIDE}")
+        sizes.append((h, w))
+    if len(set(sizes)) != 1:
+        raise CodecError(f"gr00t {key}: frames differ in size")
+    return sizes
+
+
+def _check_budget(sizes: dict[str, list[tuple[int, int]]]) -> None:
+    total = sum(3 * h * w for frames in sizes.values() for h, w in frames)
+    if total > MAX_JPEG_DECODED_BYTES:
+        raise CodecError(f"gr00t request: its JPEG frames ({sum(map(len, sizes.values()))} in "
+                         f"{len(sizes)} video key(s)) would decode to {total / 2**20:.0f} MiB; "
+                         f"the limit is {MAX_JPEG_DECODED_BYTES / 2**20:.0f} MiB per request")
+
+
+def _decode_frames(frames: Any, key: str, sizes: list[tuple[int, int]]) -> np.ndarray:
+    from signvla._optional import require
+
+    cv2 = require("cv2", extra="vision", purpose="decoding JPEG video frames")
+    out = []
+    for i, (f, hw) in enumerate(zip(frames, sizes, strict=True)):
         img = cv2.imdecode(np.frombuffer(f, np.uint8), cv2.IMREAD_COLOR)
-        if img is None or img.shape[:2] != (h, w):
+        if img is None or img.shape[:2] != hw:
             raise CodecError(f"gr00t {key}[{i}]: undecodable JPEG")
         out.append(img)
-    if len({im.shape for im in out}) != 1:
-        raise CodecError(f"gr00t {key}: frames differ in size")
     return np.stack(out)
+
+
+def _stack_arrays(frames: Any) -> Any:
+    if all(isinstance(f, np.ndarray) for f in frames):
+        return np.stack([np.asarray(f) for f in frames])
+    return frames
+
+
+def decode_jpeg_video(frames: Any, key: str) -> Any:
+    """N1.5 ``robot.py``'s ``encode_video`` form: a list of JPEG-encoded frames -> (T, H, W, 3)
+    uint8, decoded with OpenCV like the peer encoded them (so channel order round-trips).
+    Dimensions are checked in the header before anything is decoded. A list of arrays (that
+    server's ``encode_video=False`` peers) is stacked as upstream does."""
+    sizes = _jpeg_headers(frames, key)
+    if sizes is None:
+        return _stack_arrays(frames)
+    _check_budget({key: sizes})
+    return _decode_frames(frames, key, sizes)
+
+
+def decode_jpeg_videos(observation: dict) -> dict:
+    """Every ``video.*`` frame list of one request decoded, after checking all their headers
+    against one budget: a few MB of tiny, huge-looking JPEGs decoded to over a gigabyte when
+    each key was only checked by itself."""
+    videos = {k: v for k, v in observation.items()
+              if isinstance(k, str) and k.startswith("video.") and isinstance(v, (list, tuple))}
+    sizes = {k: _jpeg_headers(v, k) for k, v in videos.items()}
+    _check_budget({k: hw for k, hw in sizes.items() if hw is not None})
+    out = dict(observation)
+    for k, v in videos.items():
+        out[k] = _stack_arrays(v) if sizes[k] is None else _decode_frames(v, k, sizes[k])
+    return out

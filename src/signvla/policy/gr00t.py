@@ -376,9 +376,7 @@ class Gr00tServer(PolicyServerBase):
         if not isinstance(flat, dict):
             raise InputError(f"get_action {'observations' if robot else 'observation'!r} must be "
                              "a map")
-        flat = {k: codec.decode_jpeg_video(v, str(k)) if isinstance(k, str)
-                and k.startswith("video.") and isinstance(v, (list, tuple)) else v
-                for k, v in flat.items()}
+        flat = codec.decode_jpeg_videos(flat)
         obs, instruction = m.gr00t_to_libero_obs(flat)
         for k, v in flat.items():
             if isinstance(k, str) and k.startswith(PRIVILEGED + "."):

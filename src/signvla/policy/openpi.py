@@ -232,6 +232,12 @@ class OpenpiServer(PolicyServerBase):
     def _process_request(self, connection, request):
         import http
 
+        method = getattr(request, "method", "GET") or "GET"
+        if method != "GET":  # websockets' own 405 for the handshake; /healthz is a GET too
+            resp = connection.respond(http.HTTPStatus.METHOD_NOT_ALLOWED,
+                                      f"{method} is not served; GET /healthz or a WebSocket\n")
+            resp.headers["Allow"] = "GET"
+            return resp
         if request.path == "/healthz":
             return connection.respond(http.HTTPStatus.OK, "OK\n")
         if len(self._conns) >= self.limits.max_connections:

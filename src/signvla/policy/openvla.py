@@ -20,6 +20,7 @@ keep-alive connection is closed after ``idle_timeout_s``, and connections beyond
 
 from __future__ import annotations
 
+import contextlib
 import http.client
 import json
 import socket
@@ -263,13 +264,36 @@ class _Handler(BaseHTTPRequestHandler):
             return None
         return raw
 
-    def _reply(self, status: int, payload: Any, *, raw: str | None = None) -> None:
+    def _reply(self, status: int, payload: Any, *, raw: str | None = None,
+               headers: dict[str, str] | None = None) -> None:
         body = (raw if raw is not None else codec.dumps(payload)).encode()
         self.send_response(status)
         self.send_header("Content-Type", "application/json")
         self.send_header("Content-Length", str(len(body)))
+        for k, v in (headers or {}).items():
+            self.send_header(k, v)
         self.end_headers()
         self.wfile.write(body)
+
+    def send_error(self, code: int, message: str | None = None, explain: str | None = None) -> None:
+        """http.server's own refusals (a bad request line, headers too long, an unknown
+        method) as JSON like every other reply here, not its HTML page."""
+        self.owner.errors += 1
+        self.close_connection = True
+        text = message or HTTPStatus(code).phrase
+        with contextlib.suppress(OSError):
+            self._reply(code, {"error": text})
+
+    def _not_allowed(self) -> None:
+        self.owner.requests += 1
+        self.owner.errors += 1
+        self._discard_body()
+        with contextlib.suppress(OSError):
+            self._reply(HTTPStatus.METHOD_NOT_ALLOWED,
+                        {"error": f"{self.command} is not served; GET /healthz, GET /metadata, "
+                                  f"POST /act, POST /reset"}, headers={"Allow": "GET, POST"})
+
+    do_PUT = do_DELETE = do_PATCH = do_HEAD = do_OPTIONS = _not_allowed
 
     def _error(self, status: int, msg: str) -> None:
         self.owner.errors += 1
