@@ -50,6 +50,29 @@ def test_z_offset_is_named_with_its_cause(rec):
     assert summary_warnings(summ)[0].startswith("1/2 clips: right ABS-z")
 
 
+def test_a_hand_near_the_camera_is_named_as_such_not_as_a_conversion_problem(rec):
+    """Real close-up photos of letters (the hand 2.6x larger than in training) were told their z
+    was not converted; their wrist is at z = 0, so the size is the cause. (The synthetic hand's z
+    is flatter than a real one's: it takes 5x, not 2.6x, to be flagged.)"""
+    s = generate_landmark_sample("B", 104)
+    lm = s.landmarks.copy()
+    wrist = lm[:, :, :1, :]
+    big = lm.copy()
+    big[..., :2] = wrist[..., :2] + 5.0 * (lm[..., :2] - wrist[..., :2])
+    big[..., 2] = 5.0 * lm[..., 2]  # MediaPipe's z grows with the hand's size in the image
+    r = check_clip(rec, FEATURES_V1.compute(LandmarkSequence(big, s.present)))
+    (f,) = [f for f in r.flagged if f["hand"] == "right" and f["group"] == "ABS-z"]
+    assert f["kind"] == "near" and 4.0 < f["hand_size_ratio"] < 7.0, f
+    assert "larger in the image" in f["cause"] and "not a conversion problem" in f["cause"]
+    far = lm.copy()  # the same hand, moved off the wrist: a z offset is still a conversion
+    far[..., 2] += 300.0
+    r2 = check_clip(rec, FEATURES_V1.compute(LandmarkSequence(far, s.present)))
+    (f2,) = [f for f in r2.flagged if f["hand"] == "right" and f["group"] == "ABS-z"]
+    assert f2["kind"] == "convention" and "not relative to the wrist" in f2["cause"]
+    summ = summarize([r, r, r2])
+    assert "larger in the image" in summ["groups"]["right ABS-z"]["cause"]  # the commonest
+
+
 def test_pixel_coordinates_flag_positions(rec):
     s = generate_landmark_sample("B", 104)
     lm = s.landmarks * np.array([640.0, 480.0, 1.0], np.float32)

@@ -57,6 +57,50 @@ CAUSES: dict[str, str] = {
 }
 
 
+#: MediaPipe puts the wrist at z = 0 (the training data's wrist z has a std near 0.002): a wrist
+#: farther from 0 than this means the file's z is not MediaPipe's wrist-relative z
+WRIST_Z_TOL = 0.02
+#: a hand this many times larger (or smaller) in the image than the training hands is named
+SCALE_RATIO = 1.5
+
+
+def _z_cause(kind: str, ratio: float) -> str:
+    """The likely cause of an ABS-z verdict. A wrist at z = 0 rules out a missing conversion
+    (an offset or pixel z moves the wrist too); real close-up photos of hands were flagged with
+    the conversion advice, which was wrong for them."""
+    if kind == "near":
+        return (f"the hand is {ratio:.1f}x larger in the image than the training hands (a camera "
+                f"much nearer, or a crop around the hand): MediaPipe's z grows with the hand's "
+                f"size in the image; z is wrist-relative (the wrist is at 0), so this is not a "
+                f"conversion problem")
+    if kind == "far":
+        return (f"the hand is {1 / ratio:.1f}x smaller in the image than the training hands (a "
+                f"camera much farther): MediaPipe's z shrinks with the hand's size in the image; "
+                f"z is wrist-relative (the wrist is at 0), so this is not a conversion problem")
+    if kind == "spread":
+        return ("depths unlike the training data although z is wrist-relative (the wrist is at "
+                "0): hands turned towards or away from the camera more than in training, or a "
+                "z scale other than MediaPipe's")
+    return CAUSES["ABS-z"]
+
+
+def _z_kind(x: np.ndarray, mean: np.ndarray) -> tuple[str, float]:
+    """(kind, hand-size ratio) for one hand's present frames ``x`` (n, 272) against the training
+    means of that hand: "convention" (the wrist is not at z = 0), "near", "far" or "spread"."""
+    a = x[:, ABS.start:ABS.stop].reshape(-1, 21, 3)
+    m = mean[ABS.start:ABS.stop].reshape(21, 3)
+    size = float(np.median(np.linalg.norm(a[:, 9, :2] - a[:, 0, :2], axis=1)))
+    train = float(np.linalg.norm(m[9, :2] - m[0, :2]))
+    ratio = size / train if train > 0 else 1.0
+    if float(np.median(np.abs(a[:, 0, 2]))) > WRIST_Z_TOL:
+        return "convention", ratio
+    if ratio >= SCALE_RATIO:
+        return "near", ratio
+    if ratio <= 1 / SCALE_RATIO:
+        return "far", ratio
+    return "spread", ratio
+
+
 def training_statistics(model: Any) -> tuple[np.ndarray, np.ndarray] | None:
     """(mean, std) per feature from a model's normalisation buffers; None when it has none."""
     mean = getattr(model, "feat_mean", None)
@@ -122,8 +166,12 @@ def check_features(stats: tuple[np.ndarray, np.ndarray] | None, features: np.nda
             score = float(np.median(z[:, idx]))
             rep.scores[f"{hand} {g}"] = score
             if score >= threshold:
-                rep.flagged.append({"hand": hand, "group": g, "score": round(score, 2),
-                                    "cause": CAUSES[g]})
+                flag = {"hand": hand, "group": g, "score": round(score, 2), "cause": CAUSES[g]}
+                if g == "ABS-z":
+                    kind, ratio = _z_kind(x[present, o:o + PER_HAND], mean[o:o + PER_HAND])
+                    flag.update(cause=_z_cause(kind, ratio), kind=kind,
+                                hand_size_ratio=round(ratio, 2))
+                rep.flagged.append(flag)
     rep.frames = int(any_hand.sum())
     rep.no_hands = len(x) > 0 and not any_hand.any()
     return rep
@@ -157,11 +205,18 @@ def summarize(reports: list[OODReport]) -> dict[str, Any]:
         return {"statistics": "none", "clips": len(reports), "flagged_clips": 0, "groups": {}}
     groups: dict[str, list[float]] = {}
     causes: dict[str, str] = {}
+    kinds: dict[str, list[tuple[str, float]]] = {}
     for r in reports:
         for f in r.flagged:
             key = f"{f['hand']} {f['group']}"
             groups.setdefault(key, []).append(f["score"])
             causes[key] = f["cause"]
+            if "kind" in f:
+                kinds.setdefault(key, []).append((f["kind"], f["hand_size_ratio"]))
+    for key, ks in kinds.items():  # the commonest kind, at the median size of its clips
+        names = [k for k, _ in ks]
+        kind = max(sorted(set(names)), key=names.count)
+        causes[key] = _z_cause(kind, float(np.median([q for k, q in ks if k == kind])))
     flagged = sum(not r.ok for r in reports)
     return {"statistics": "training", "clips": len(reports), "flagged_clips": flagged,
             "no_hands_clips": sum(r.no_hands for r in reports),
