@@ -238,6 +238,35 @@ def test_augmentation_keeps_masks_and_never_mirrors_lateral_signs():
     assert lost.any() and not (lost[:, 0] & lost[:, 1]).any()  # one hand, some frames
 
 
+def test_camera_distance_scales_xy_about_the_centre_and_z_about_the_wrist():
+    """z is wrist-relative (the wrist at 0, at MediaPipe's image scale): a nearer camera scales
+    it about 0. It was scaled about 0.5 like x and y, which put every training wrist off z = 0."""
+    from signvla.features import ABS, PER_HAND
+
+    rng = np.random.default_rng(4)
+    seq = toy_clip(2, rng, length=20)
+    seq.landmarks[..., 2] -= seq.landmarks[:, :, :1, 2]  # MediaPipe's convention: wrist z = 0
+    f = FEATURES_V1.compute(seq)
+    base = to_window(f)[0]
+    cfg = AugmentConfig(**{**NO_AUGMENT.to_dict(), "scale_max": 0.4})
+    for _ in range(20):
+        w, m = augment_clip(f, None, "CUP", cfg, rng, 32, np.ones(544, np.float32))
+        for h in range(2):
+            o = h * PER_HAND
+            present = np.abs(base[:, o:o + PER_HAND]).max(axis=1) > 0
+            a0 = base[present, o + ABS.start:o + ABS.stop].reshape(-1, 21, 3)
+            a1 = w[present, o + ABS.start:o + ABS.stop].reshape(-1, 21, 3)
+            if not len(a0):
+                continue
+            s = (a1[..., 0] - 0.5) / np.where(np.abs(a0[..., 0] - 0.5) > 1e-3, a0[..., 0] - 0.5, np.nan)
+            k = float(np.nanmedian(s))
+            assert 0.6 - 1e-4 <= k <= 1.4 + 1e-4
+            np.testing.assert_allclose(a1[..., :2], 0.5 + k * (a0[..., :2] - 0.5), atol=1e-5)
+            np.testing.assert_allclose(a1[..., 2], k * a0[..., 2], atol=1e-6)
+            assert np.abs(a1[:, 0, 2]).max() < 1e-6  # the wrist stays at z = 0
+            assert not w[~present, o:o + PER_HAND].any()  # an absent hand stays zeros
+
+
 def test_crops_keep_the_core_of_the_sign():
     cfg = AugmentConfig(crop_min=0.3, crop_keep=0.7)
     rng = np.random.default_rng(1)

@@ -74,10 +74,10 @@ class AugmentConfig:
 NO_AUGMENT = AugmentConfig(noise_std=0.0, temporal_mask_p=0.0, mirror_p=0.0, crop_p=0.0,
                            warp_p=0.0, scale_max=0.0, shift_max=0.0, swap_p=0.0, hand_drop_p=0.0)
 
-_ABS_IDX = np.concatenate([np.arange(ABS.start, ABS.stop) + h * PER_HAND for h in range(2)])
 _VEL_IDX = np.concatenate([np.arange(VEL.start, VEL.stop) + h * PER_HAND for h in range(2)])
 _ABS_XY = np.concatenate([np.arange(ABS.start, ABS.stop).reshape(21, 3)[:, :2].ravel()
                           + h * PER_HAND for h in range(2)])
+_ABS_Z = np.concatenate([np.arange(ABS.start + 2, ABS.stop, 3) + h * PER_HAND for h in range(2)])
 
 
 def crop_range(n: int, cfg: AugmentConfig, rng: np.random.Generator,
@@ -140,13 +140,16 @@ def augment_clip(feats: np.ndarray, mirrored: np.ndarray | None, gloss: str, cfg
     if cfg.scale_max > 0 or cfg.shift_max > 0:
         s = 1.0 + rng.uniform(-cfg.scale_max, cfg.scale_max)
         shift = rng.uniform(-cfg.shift_max, cfg.shift_max, size=2)
-        pres_abs = np.repeat(present, 63, axis=1)  # (t, 126) aligned with _ABS_IDX
-        a = w[:, _ABS_IDX]
-        a = np.where(pres_abs, 0.5 + s * (a - 0.5), a)
-        w[:, _ABS_IDX] = a
+        # A camera nearer or farther: x, y scale about the image centre, z (wrist-relative,
+        # at MediaPipe's image scale) about the wrist's 0. Until 2026-12-25 z too was scaled
+        # about 0.5, which moved every wrist off z = 0 by up to 0.5 * scale_max (the training
+        # data's wrist z has a std near 0.002): the shipped checkpoints were trained so.
+        pres_xy = np.repeat(present, 42, axis=1)  # (t, 84) aligned with _ABS_XY
+        xy = w[:, _ABS_XY]
+        w[:, _ABS_XY] = np.where(pres_xy, 0.5 + s * (xy - 0.5), xy)
+        w[:, _ABS_Z] *= s  # an absent hand's zeros stay zeros
         xy = w[:, _ABS_XY]
         sh = np.tile(shift, 42)[None, :]
-        pres_xy = np.repeat(present, 42, axis=1)
         w[:, _ABS_XY] = np.where(pres_xy, xy + sh, xy)
         w[:, _VEL_IDX] *= s
     if cfg.noise_std > 0:
