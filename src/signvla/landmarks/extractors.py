@@ -201,8 +201,11 @@ class HandsExtractor:
 
     def reset(self) -> None:
         if self._dirty:
-            self._impl.reset()  # restarts the graph, whose models log again when they start
-            _sync_start(self._impl.process)
+            # restarts the graph, whose models log again as they open, on the graph's threads,
+            # while reset() is still running: quiet from here (it leaked 1 clip in 25-60)
+            with quiet_native_logs():
+                self._impl.reset()
+                _sync_start(self._impl.process)
             self._dirty = False
             self._warm = False
 
@@ -259,8 +262,11 @@ class HolisticExtractor:
 
     def reset(self) -> None:
         if self._dirty:
-            self._impl.reset()  # restarts the graph, whose models log again when they start
-            _sync_start(self._impl.process)
+            # restarts the graph, whose models log again as they open, on the graph's threads,
+            # while reset() is still running: quiet from here (it leaked 1 clip in 25-60)
+            with quiet_native_logs():
+                self._impl.reset()
+                _sync_start(self._impl.process)
             self._dirty = False
             self._warm = False
 
