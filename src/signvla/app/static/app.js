@@ -518,7 +518,13 @@
   }
   function yes() { if (!$("yes").disabled) send({ type: "yes" }); }
   function no() { if (!$("no").disabled) send({ type: "no" }); }
-  function reset() { send({ type: "reset" }); }
+  function reset() {
+    // the old mistakes go with the click: the page can show "idle" (from the robot's status)
+    // before the reset's own reply arrives
+    showTypedError("");
+    showError("");
+    send({ type: "reset" });
+  }
   $("stop").addEventListener("click", stop);
   $("yes").addEventListener("click", yes);
   $("no").addEventListener("click", no);
