@@ -32,6 +32,9 @@ SOURCES=(
   "enami|enamilkovicc/sign-language-detection|08c9d3721d8c6cd69e798a4b0d8ade8c20d0ec92|MP_Data|enami"
   "lim|lim747vincent/Real-Time-Sign-Language-Translation-Using-LSTM-and-MediaPipe|9ba6a49db6e36e6cce36a4defb32ab2a2e06a5c1|Data|lim"
   "arystone|arystone/Sign-Language-Detection|a6b730bd56b13b86f386d49a76674adf8c888c4c|MP_Data|arystone"
+  # still photos of letters, GPL-3.0: held-out evaluation only, never trained on
+  "grp_stills|grp1605/SignLanguageDetection|85ecc1959db23129c02d61a19e5f0ad735e87b11|Image|grp_stills"
+  "aditi_stills|Aditi-T27/ASL_NLP|07c486a1246640238aa89d3e4c389da647958c95|Image|aditi_stills"
 )
 
 gitdir_of() {  # owner/repo commit -> a git dir holding that commit
@@ -97,3 +100,20 @@ convert enami npy "$REAL/enami/MP_Data" --vocab commands
 convert lim npy "$REAL/lim/Data" --vocab commands
 # a second held-out STOP signer (laptop webcam, hands often at the bottom edge; no licence)
 convert arystone npy "$REAL/arystone/MP_Data" --vocab commands
+
+# Still photos of letters (two more real fingerspellers; GPL-3.0, so held-out evaluation only):
+# each photo becomes a 16-frame clip of itself read by MediaPipe (tools/stills_to_clips.py,
+# about 5 minutes per set), then a folder data set of one signer.
+stills() {  # name, the letters to keep
+  local name=$1 keep=$2
+  if [[ -f "$DATA/${name}_letters/splits.csv" ]]; then echo "have $DATA/${name}_letters"; return; fi
+  "${PYTHON:-.venv/bin/python}" tools/stills_to_clips.py "$REAL/${name}_stills/Image" \
+    "$REAL/${name}_stills_lm" --only "$keep" --prefix "$name" --signvla "$S" >/dev/null
+  "$S" dataset folder "$REAL/${name}_stills_lm/clips" --vocab alphabet \
+    --signer-pattern '^(?P<signer>[a-z]+)_' --out "$DATA/${name}_letters" -q
+  echo "converted $DATA/${name}_letters"
+}
+# grp1605's L, N, P and T folders also hold its word signs (Play, Name, Please, Thank you,
+# recorded later under the same keys): those four letters are left out
+stills grp A,B,C,D,E,F,G,H,I,J,K,M,O,Q,R,S,U,V,W,X,Y,Z
+stills aditi A,B,C,D,E,F,G,H,I,J,K,L,M,N,O,P,Q,R,S,T,U,V,W,X,Y,Z

@@ -299,3 +299,40 @@ def test_score_frame_rates_reads_a_command_at_two_camera_rates(tmp_path):
         r = subprocess.run([sys.executable, str(REPO / "tools" / "score_frame_rates.py"), *bad],
                            capture_output=True, text=True, timeout=120)
         assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, bad
+
+
+@pytest.mark.mediapipe
+def test_stills_to_clips_makes_a_folder_data_set_of_photos(tmp_path):
+    """Photo sets (Image/GLOSS/N.png) -> N-frame clips of each photo -> real MediaPipe ->
+    GLOSS/PREFIX_N.npz that `signvla dataset folder` reads; a rerun redoes nothing."""
+    pytest.importorskip("mediapipe", reason="extraction needs mediapipe (extra 'vision')")
+    import cv2
+
+    from signvla.landmarks.drawn_hand import draw_hands
+    from signvla.landmarks.sequence import LEFT, LandmarkSequence
+
+    src = tmp_path / "Image"
+    for gloss, cx in (("B", 300), ("C", 340), ("Play", 320)):
+        (src / gloss).mkdir(parents=True)
+        for n in range(2):
+            img, _ = draw_hands((640, 480), ((LEFT, cx + 10 * n, 330, 90),))
+            cv2.imwrite(str(src / gloss / f"{n}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+    out = tmp_path / "stills"
+    tool = [sys.executable, str(REPO / "tools" / "stills_to_clips.py"), str(src), str(out),
+            "--frames", "4", "--only", "B,C", "--prefix", "toy"]
+    r = subprocess.run(tool, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert res["photos"] == 4 and res["clips"] == 4, res  # Play was not asked for
+    got = sorted(p.relative_to(out / "clips").as_posix() for p in (out / "clips").rglob("*.npz"))
+    assert got == ["B/toy_0.npz", "B/toy_1.npz", "C/toy_0.npz", "C/toy_1.npz"]
+    seq = LandmarkSequence.load(out / "clips" / "B" / "toy_0.npz")
+    assert len(seq.present) == 4 and seq.present[:, LEFT].all()
+    before = (out / "landmarks" / "B__0.npz").stat().st_mtime_ns
+    r = subprocess.run(tool, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0 and (out / "landmarks" / "B__0.npz").stat().st_mtime_ns == before
+    from signvla.cli import main
+
+    assert main(["dataset", "folder", str(out / "clips"), "--out", str(tmp_path / "ds"),
+                 "--vocab", "alphabet", "-q"]) == 0
+    assert "toy_0.npz" in (tmp_path / "ds" / "splits.csv").read_text()
