@@ -235,4 +235,9 @@ def test_a_client_that_never_sends_frees_its_slot_after_the_idle_timeout():
             assert time.monotonic() - t0 < 5 and ei.value.rcvd.code == 1001
         client = OpenpiClient("127.0.0.1", server.port, RemoteConfig(timeout_s=5))
         assert client.infer(libero_obs(), "pick").shape == (10, 7)  # the slot is free again
+        # The client itself left idle past the timeout (a user between two commands): its next
+        # call reconnects at once instead of failing the first step of the new instruction.
+        time.sleep(2.5)
+        assert client.infer(libero_obs(), "pick").shape == (10, 7)
+        assert client.connects == 2
         client.close()

@@ -114,14 +114,20 @@ class OpenpiClient:
 
     def call(self, obs: dict[str, Any]) -> dict[str, Any]:
         """One raw ``infer`` round trip: the openpi observation dict -> the result dict."""
-        if self._ws is None:
-            self.connect()
         data = codec.packb(obs)
-        try:
-            self._ws.send(data)
-        except self._ws_mod.ConnectionClosed as exc:
-            self._ws = None
-            raise PolicyError(f"{self.url}: connection lost while sending ({exc})") from exc
+        for attempt in (0, 1):
+            if self._ws is None:
+                self.connect()
+            try:
+                self._ws.send(data)
+                break
+            except self._ws_mod.ConnectionClosed as exc:
+                # Closed before this request reached the server (its idle timeout, a restart):
+                # nothing was asked yet, so one fresh connection is tried at once instead of
+                # failing the first step of the next instruction.
+                self._ws = None
+                if attempt:
+                    raise PolicyError(f"{self.url}: connection lost while sending ({exc})") from exc
         reply = self._recv("reply")
         if isinstance(reply, str):
             self.close()
