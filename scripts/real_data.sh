@@ -109,8 +109,9 @@ stills() {  # name, the letters to keep
   if [[ -f "$DATA/${name}_letters/splits.csv" ]]; then echo "have $DATA/${name}_letters"; return; fi
   "${PYTHON:-.venv/bin/python}" tools/stills_to_clips.py "$REAL/${name}_stills/Image" \
     "$REAL/${name}_stills_lm" --only "$keep" --prefix "$name" --signvla "$S" >/dev/null
+  # one signer: its splits cannot be signer-disjoint (evaluate it with --split all)
   "$S" dataset folder "$REAL/${name}_stills_lm/clips" --vocab alphabet \
-    --signer-pattern '^(?P<signer>[a-z]+)_' --out "$DATA/${name}_letters" -q
+    --out "$DATA/${name}_letters" -q
   echo "converted $DATA/${name}_letters"
 }
 # grp1605's L, N, P and T folders also hold its word signs (Play, Name, Please, Thank you,

@@ -111,6 +111,21 @@ def test_shipped_alphabet_model_on_a_second_real_fingerspelling_signer(tmp_path,
     assert r["top1"] >= 80, r["top_confusions"][:5]
 
 
+@pytest.mark.parametrize("name, photos, floor", [("grp", 587, 70), ("aditi", 806, 55)])
+def test_shipped_alphabet_model_on_still_photos_of_two_more_fingerspellers(
+        name, photos, floor, tmp_path, capsys):
+    """Two more real signers, never trained on (GPL-3.0 photos, each a 16-frame clip of itself;
+    scripts/real_data.sh): measured 2026-12-25 at 75.30 % (grp1605, 22 letters) and 60.30 %
+    (Aditi-T27, 26 letters), below the 80 % target (docs/training.md). The photos are close-ups,
+    and the guard says so: the hand is over twice the training hands' size, not a z to convert."""
+    root = need(f"{name}_stills_lm/clips")
+    convert("folder", root, tmp_path / "ds", AdapterConfig(vocabulary="alphabet"))
+    r = _evaluate(tmp_path / "ds", "alphabet", capsys)
+    assert r["samples"] == photos and r["top1"] >= floor, r["top_confusions"][:5]
+    z = r["ood"]["groups"]["right ABS-z"]
+    assert z["clips"] >= photos // 4 and "larger in the image" in z["cause"], z
+
+
 @pytest.mark.slow
 def test_live_pipeline_reads_a_real_fingerspellers_letters_in_a_row(tmp_path):
     """What a real signer gets from the live pipeline (sliding window, live buffer): Detectron's
