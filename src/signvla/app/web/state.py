@@ -30,6 +30,7 @@ from signvla.errors import InputError
 # (see WebApp._clock): a page runs for days at most, its clock in milliseconds
 MAX_CLIENT_SPAN_MS = 1e9
 
+
 def scene_record(result: dict) -> dict:
     """What one scene (from a start or a Reset scene to the next) did, for the summary."""
     keys = ("instructions", "stops", "success", "success_step", "control_steps", "faults")
