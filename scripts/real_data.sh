@@ -35,6 +35,10 @@ SOURCES=(
   # still photos of letters, GPL-3.0: held-out evaluation only, never trained on
   "grp_stills|grp1605/SignLanguageDetection|85ecc1959db23129c02d61a19e5f0ad735e87b11|Image|grp_stills"
   "aditi_stills|Aditi-T27/ASL_NLP|07c486a1246640238aa89d3e4c389da647958c95|Image|aditi_stills"
+  # webcam videos of command signs by five people, and a sign dictionary's videos; no licence:
+  # held-out evaluation only
+  "ksukkau|ksukkau/COMP_4989_Project|0f1620a5e4b46c08038f10139ff6c0f4e0f5e194|videos/book videos/milk videos/no videos/yes|ksukkau"
+  "signtific|aldairbalanzar/signtific.github.io|6bd57d77c7f730a6ec590ac50f0d95e5adf074dd|assets/videos/apple.mp4 assets/videos/ball.mp4 assets/videos/book.mp4 assets/videos/down.mp4 assets/videos/milk.mp4 assets/videos/phone.mp4 assets/videos/stop.mp4 assets/videos/no.mp4 assets/videos/yes.mp4|signtific"
 )
 
 gitdir_of() {  # owner/repo commit -> a git dir holding that commit
@@ -118,3 +122,37 @@ stills() {  # name, the letters to keep
 # recorded later under the same keys): those four letters are left out
 stills grp A,B,C,D,E,F,G,H,I,J,K,M,O,Q,R,S,U,V,W,X,Y,Z
 stills aditi A,B,C,D,E,F,G,H,I,J,K,L,M,N,O,P,Q,R,S,T,U,V,W,X,Y,Z
+
+# Videos of command signs (held-out evaluation only): laid out as GLOSS/SIGNER_TAKE.mp4 links so
+# the folder adapter reads a signer per file, then read by MediaPipe Hands (`signvla extract`,
+# under a minute per set). Neither upstream names its signers: the ids below were assigned by
+# eye (the same person, clothes and room), docs/datasets.md.
+videos() {  # name, upstream folder, then GLOSS/FILE=SIGNER entries (no =SIGNER: no signer id)
+  local name=$1 src=$2; shift 2
+  if [[ -f "$DATA/$name/.extracted" ]]; then echo "have $DATA/$name"; return; fi
+  local clips="$REAL/${name}_clips" e gloss file signer
+  rm -rf "$clips"
+  for e in "$@"; do
+    gloss=${e%%/*} file=${e#*/} signer=
+    if [[ $file == *=* ]]; then signer="${file#*=}_" file=${file%=*}; fi
+    mkdir -p "$clips/$gloss"
+    ln -sf "$(cd "$src" && pwd)/$file" "$clips/$gloss/${signer}${file##*/}"
+  done
+  "$S" dataset folder "$clips" --vocab commands --out "$DATA/$name" -q
+  "$S" extract --dataset "$DATA/$name" -q
+  touch "$DATA/$name/.extracted"
+  echo "converted $DATA/$name"
+}
+# ksukkau/COMP_4989_Project: five people at home on webcams (k1: grey hoodie, window blinds; k2:
+# headset, ceiling fan; k3: glasses, grey sweater, sofa; k4: dark hoodie, shutters; k5: red sofa)
+videos ksukkau "$REAL/ksukkau/videos" \
+  book/book/1.mp4=k1 book/book/2.mp4=k2 book/book/3.mp4=k3 book/book/4.mp4=k3 book/book/5.mp4=k4 book/book/6.mp4=k5 \
+  milk/milk/1.mp4=k3 milk/milk/2.mp4=k2 milk/milk/3.mp4=k4 milk/milk/4.mp4=k1 milk/milk/5.mp4=k1 milk/milk/6.mp4=k5 \
+  no/no/1.mp4=k2 no/no/2.mp4=k3 no/no/3.mp4=k3 no/no/4.mp4=k4 no/no/5.mp4=k1 no/no/6.mp4=k5 \
+  yes/yes/1.mp4=k2 yes/yes/2.mp4=k3 yes/yes/3.mp4=k3 yes/yes/4.mp4=k4 yes/yes/5.mp4=k1 yes/yes/6.mp4=k5
+# aldairbalanzar/signtific.github.io: one take per sign, APPLE ... STOP by a dictionary's signer
+# (whole body, hands at the waist between signs), YES and NO by another (4:3 close-up); two
+# signers are too few for signer-disjoint splits, so each clip is its own group (--split all)
+videos signtific "$REAL/signtific/assets/videos" \
+  apple/apple.mp4 ball/ball.mp4 book/book.mp4 down/down.mp4 milk/milk.mp4 phone/phone.mp4 \
+  stop/stop.mp4 no/no.mp4 yes/yes.mp4

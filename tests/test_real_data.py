@@ -11,6 +11,7 @@ docs/datasets.md, "Real public landmark data") into ``$SIGNVLA_REAL_DATA`` (defa
     fowl/         MP_Data of github:FowlDeadPool/sign-sentence-net (1662 values)
     detectron/    data/ of github:Yashwanth-Karumanchi/Detectron--A-user-friendly-sign-language-translator
     claira/, arystone/  STOP signers held out from every model (1662 values)
+    ksukkau_clips/  webcam videos of BOOK, MILK, NO, YES by five people (github:ksukkau/COMP_4989_Project)
 
 ``scripts/real_data.sh`` brings all of them in at their pinned commits.
 
@@ -109,6 +110,31 @@ def test_shipped_alphabet_model_on_a_second_real_fingerspelling_signer(tmp_path,
     assert rep["samples"] == 780 and rep["layouts"] == {"npy-mediapipe-vectors-hands": 780}
     r = _evaluate(tmp_path / "ds", "alphabet", capsys)
     assert r["top1"] >= 80, r["top_confusions"][:5]
+
+
+@pytest.mark.slow
+def test_shipped_commands_model_on_webcam_videos_of_five_more_signers(tmp_path, capsys):
+    """Real videos, not landmark files: 24 webcam takes of BOOK, MILK, NO and YES by five people
+    at home (no licence: never trained on), through the folder adapter and the real MediaPipe
+    (``signvla extract``). Measured 2026-12-25: 83.33 % (BOOK 5/6, MILK 4/6, NO 6/6, YES 5/6);
+    the live ``signs`` model 62.50 % (MILK 0/6, which it has no real recording of)."""
+    import json
+
+    from signvla.cli import main
+
+    pytest.importorskip("mediapipe", reason="extraction needs MediaPipe (extra 'mediapipe')")
+    root = need("ksukkau_clips")
+    rep = convert("folder", root, tmp_path / "ds", AdapterConfig(vocabulary="commands"))
+    assert rep["samples"] == 24 and rep["signers"] == 5 and rep["signer_disjoint"], rep
+    capsys.readouterr()
+    assert main(["extract", "--dataset", str(tmp_path / "ds"), "--json", "-q"]) == 0
+    ex = json.loads(capsys.readouterr().out)
+    assert ex["ok"] and ex.get("failed", 0) == 0, ex
+    r = _evaluate(tmp_path / "ds", "commands", capsys)
+    per = {c["gloss"]: c["correct"] for c in r["per_class"] if c["total"]}
+    assert r["samples"] == 24 and r["top1"] >= 75, (per, r["top_confusions"][:5])
+    assert per["BOOK"] >= 4 and per["NO"] >= 5 and per["YES"] >= 4, per
+    assert r["ood"]["flagged_clips"] == 0, r["ood"]
 
 
 @pytest.mark.parametrize("name, photos, floor", [("grp", 587, 70), ("aditi", 806, 55)])
