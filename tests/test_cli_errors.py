@@ -410,3 +410,32 @@ def test_a_pickled_checkpoint_is_refused_without_advising_to_unpickle_it(tmp_pat
     cap = capsys.readouterr()
     _check(code, cap.out, cap.err, ["model.pt", "nothing is unpickled"], True)
     assert "weights_only" not in cap.err and "weights_only" not in cap.out
+
+
+@pytest.mark.parametrize("command", ["evaluate", "train"])
+def test_a_video_data_set_not_yet_extracted_is_one_line_naming_the_fix(command, tmp_path, capsys,
+                                                                       monkeypatch):
+    """``signvla dataset folder`` on videos, then ``evaluate`` or ``train`` before ``extract``:
+    one line that counts the clips and names the command, not one error per clip."""
+    import cv2
+    import numpy as np
+
+    monkeypatch.setenv("SIGNVLA_NO_PROGRESS", "1")
+    for i, gloss in enumerate(("yes", "no", "yes", "no", "yes", "no")):
+        (tmp_path / "v" / gloss).mkdir(parents=True, exist_ok=True)
+        w = cv2.VideoWriter(str(tmp_path / "v" / gloss / f"p{i % 3}_{i}.mp4"),
+                            cv2.VideoWriter_fourcc(*"mp4v"), 30, (64, 48))
+        for _ in range(5):
+            w.write(np.full((48, 64, 3), 40 * i, np.uint8))
+        w.release()
+    assert main(["dataset", "folder", str(tmp_path / "v"), "--out", str(tmp_path / "ds"),
+                 "--vocab", "YES,NO", "-q"]) == 0
+    capsys.readouterr()
+    argv = {"evaluate": ["evaluate", "--data", str(tmp_path / "ds"), "--checkpoint", "commands",
+                         "--split", "all"],
+            "train": ["train", "--data", str(tmp_path / "ds"), "--out", str(tmp_path / "m.pt")]}
+    code = main([*argv[command], "--json"])
+    cap = capsys.readouterr()
+    _check(code, cap.out, cap.err, ["6 of 6 clips", "no landmark file yet",
+                                    f"signvla extract --dataset {tmp_path / 'ds'}"], True)
+    assert not (tmp_path / "m.pt").exists()
