@@ -71,7 +71,7 @@ def load_clips(ds: SignDataset, split: str, vocab: Vocabulary, spec: FeatureSpec
         other = sorted({s.gloss for s in rows if s.gloss not in vocab})
         warn(f"{split}: skipped {skipped} samples of {len(other)} glosses outside vocabulary "
              f"{vocab.name!r} ({', '.join(other[:8])}{', ...' if len(other) > 8 else ''})")
-    require_landmarks(ds, keep)
+    require_landmarks(ds)
     feats: list[np.ndarray] = []
     mirrored: list[np.ndarray | None] = []
     cores: list[tuple[int, int] | None] = []
@@ -175,10 +175,10 @@ def dataset_fingerprint(ds: SignDataset) -> str:
     return h.hexdigest()[:16]
 
 
-def require_landmarks(ds: SignDataset, samples: list[Sample] | None = None) -> None:
+def require_landmarks(ds: SignDataset) -> None:
     """A video data set that was not (fully) extracted is one line naming the command that
     fixes it, before any work, instead of one error per clip."""
-    missing = [s for s in (ds.samples if samples is None else samples) if not s.landmarks]
+    missing = [s for s in ds.samples if not s.landmarks]
     if missing:
         raise InputError(f"{len(missing)} of {len(ds.samples)} clips of {ds.root} have no "
                          f"landmark file yet (first: {missing[0].video}); run 'signvla extract "
