@@ -150,6 +150,22 @@ def test_extract_dataset_fills_the_landmarks_column(clips, tmp_path, capsys):
     seq = d.load(d.samples[0])
     assert seq.meta["gloss"] == "CUP" and seq.meta["participant"] == "P1"
     assert (ds / "landmarks" / SUMMARY_NAME).is_file()
+    # the data set records what extraction could not read: evaluation leaves it out, saying so
+    assert list(d.unreadable_videos()) == ["videos/2_corrupt.mp4"]
+    assert main(["evaluate", "--data", str(ds), "--checkpoint", "commands", "--split", "all",
+                 "--json", "-q"]) == 0
+    cap = capsys.readouterr()
+    ev = json.loads(cap.out)
+    assert ev["samples"] == 2 and ev["unreadable_videos"] == ["videos/2_corrupt.mp4"]
+    [line] = [ln for ln in cap.err.splitlines() if "left out" in ln]
+    assert "1 of 3 clips" in line and "2_corrupt.mp4" in line
+    # the video replaced by a readable one: extraction resumes, and the record goes
+    (ds / "videos" / "2_corrupt.mp4").unlink()
+    os.symlink(clips / "blank.mp4", ds / "videos" / "2_corrupt.mp4")
+    code, res = _run(["--dataset", str(ds)], capsys)
+    assert code == 0 and (res["skipped"], res["extracted"]) == (2, 1)
+    assert SignDataset.open(ds).unreadable_videos() == {}
+    assert not (ds / "unreadable_videos.json").exists()
 
 
 def test_extract_dataset_of_a_synthetic_set_keeps_its_ground_truth(clips, tmp_path):

@@ -23,6 +23,8 @@ from signvla.landmarks.sequence import LandmarkSequence
 
 COLUMNS = ("Participant ID", "Video file", "Gloss", "ASL-LEX Code", "split", "Landmarks file")
 SPLITS = ("train", "val", "test")
+# the videos of a data set that `signvla extract --dataset` could not read, and why (JSON object)
+UNREADABLE = "unreadable_videos.json"
 
 
 @dataclass(frozen=True)
@@ -119,6 +121,22 @@ class SignDataset:
                 both = seen[a] & seen[b]
                 if both:
                     raise InputError(f"signers {sorted(both)[:5]} appear in both {a} and {b}")
+
+    def unreadable_videos(self) -> dict[str, str]:
+        """Video file -> why ``signvla extract --dataset`` could not read it (recorded by the
+        extraction in :data:`UNREADABLE`), so later steps can tell a clip that failed from one
+        never extracted."""
+        import json
+
+        path = self.root / UNREADABLE
+        if not path.is_file():
+            return {}
+        try:
+            got = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise InputError(f"{path} is not readable JSON ({exc}); delete it and run "
+                             f"'signvla extract --dataset {self.root}' again") from None
+        return {str(k): str(v) for k, v in got.items()} if isinstance(got, dict) else {}
 
     def landmark_path(self, s: Sample) -> Path:
         if not s.landmarks:

@@ -14,8 +14,9 @@ import os
 from dataclasses import replace
 from pathlib import Path
 
-from signvla.data.dataset import SignDataset, write_splits
+from signvla.data.dataset import UNREADABLE, SignDataset, write_splits
 from signvla.errors import InputError
+from signvla.files import atomic_write_json
 from signvla.landmarks.cli import (
     Job,
     add_extractor_args,
@@ -48,11 +49,19 @@ def plan_dataset(root: Path, out: Path | None) -> tuple[list[Job], SignDataset, 
 
 
 def fill_dataset(ds: SignDataset, jobs: list[Job], results: list[dict]) -> int:
-    """Point each extracted sample's ``Landmarks file`` at its clip; rows changed."""
-    by_video = {}
+    """Point each extracted sample's ``Landmarks file`` at its clip, and record the videos that
+    could not be read (``UNREADABLE``: training and evaluation leave them out, saying so);
+    rows changed."""
+    by_video, failed = {}, {}
     for j, r in zip(jobs, results, strict=True):
         if r["status"] in ("done", "skipped"):
             by_video[j.input] = Path(os.path.relpath(j.output, ds.root)).as_posix()
+        elif r["status"] == "failed":
+            failed[Path(os.path.relpath(j.input, ds.root)).as_posix()] = r.get("reason", "")
+    if failed:
+        atomic_write_json(ds.root / UNREADABLE, failed)
+    else:
+        (ds.root / UNREADABLE).unlink(missing_ok=True)
     new, n = [], 0
     for s in ds.samples:
         lm = by_video.get(str(ds.root / s.video)) if s.video else None

@@ -204,6 +204,8 @@ def cmd_evaluate(args: argparse.Namespace) -> dict[str, Any]:
                                left_handed=args.left_handed)
     res["split"] = args.split
     res["left_handed"] = args.left_handed
+    # clips whose videos extraction could not read are not in the numbers: say how many
+    res["unreadable_videos"] = sorted(ds.unreadable_videos())
     return {"ok": True, **res}
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from signvla.console import info, progress, warn
-from signvla.data.dataset import Sample, SignDataset
+from signvla.data.dataset import UNREADABLE, Sample, SignDataset
 from signvla.errors import InputError
 from signvla.features import FEATURES_V1, FeatureSpec
 from signvla.vocab import VOCABULARIES, Vocabulary, get_vocabulary
@@ -64,6 +64,7 @@ def load_clips(ds: SignDataset, split: str, vocab: Vocabulary, spec: FeatureSpec
 
     Samples of other glosses are skipped with one warning that counts them; unreadable landmark
     files are all collected and reported together (nothing is half-loaded silently)."""
+    ds = require_landmarks(ds)
     rows = ds.split(split)
     keep = [s for s in rows if s.gloss in vocab]
     skipped = len(rows) - len(keep)
@@ -71,7 +72,6 @@ def load_clips(ds: SignDataset, split: str, vocab: Vocabulary, spec: FeatureSpec
         other = sorted({s.gloss for s in rows if s.gloss not in vocab})
         warn(f"{split}: skipped {skipped} samples of {len(other)} glosses outside vocabulary "
              f"{vocab.name!r} ({', '.join(other[:8])}{', ...' if len(other) > 8 else ''})")
-    require_landmarks(ds)
     feats: list[np.ndarray] = []
     mirrored: list[np.ndarray | None] = []
     cores: list[tuple[int, int] | None] = []
@@ -175,19 +175,28 @@ def dataset_fingerprint(ds: SignDataset) -> str:
     return h.hexdigest()[:16]
 
 
-def require_landmarks(ds: SignDataset) -> None:
-    """A video data set that was not (fully) extracted is one line naming the command that
-    fixes it, before any work, instead of one error per clip."""
+def require_landmarks(ds: SignDataset) -> SignDataset:
+    """The data set's clips that have landmarks. A video data set not (fully) extracted is one
+    line naming the command that fixes it, before any work; the clips the extraction could not
+    read (corrupt or unsupported videos) are left out with one warning that names the first."""
     missing = [s for s in ds.samples if not s.landmarks]
-    if missing:
-        raise InputError(f"{len(missing)} of {len(ds.samples)} clips of {ds.root} have no "
-                         f"landmark file yet (first: {missing[0].video}); run 'signvla extract "
+    if not missing:
+        return ds
+    failed = ds.unreadable_videos()
+    never = [s for s in missing if s.video not in failed]
+    if never:
+        raise InputError(f"{len(never)} of {len(ds.samples)} clips of {ds.root} have no "
+                         f"landmark file yet (first: {never[0].video}); run 'signvla extract "
                          f"--dataset {ds.root}' first (it resumes)")
+    first = missing[0].video
+    warn(f"{ds.root}: {len(missing)} of {len(ds.samples)} clips left out: their videos could "
+         f"not be read by 'signvla extract' (first: {first}: {failed[first]}; all in "
+         f"{ds.root / UNREADABLE})")
+    return ds.with_samples(s for s in ds.samples if s.landmarks)
 
 
 def open_dataset(path: str | os.PathLike, require_disjoint: bool = False) -> SignDataset:
-    ds = SignDataset.open(path)
-    require_landmarks(ds)
+    ds = require_landmarks(SignDataset.open(path))
     try:
         ds.check_signer_disjoint()
     except InputError as exc:
