@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import os
 from collections import Counter
 from collections.abc import Iterable, Iterator
@@ -126,8 +127,6 @@ class SignDataset:
         """Video file -> why ``signvla extract --dataset`` could not read it (recorded by the
         extraction in :data:`UNREADABLE`), so later steps can tell a clip that failed from one
         never extracted."""
-        import json
-
         path = self.root / UNREADABLE
         if not path.is_file():
             return {}
