@@ -35,6 +35,8 @@ SOURCES=(
   # still photos of letters, GPL-3.0: held-out evaluation only, never trained on
   "grp_stills|grp1605/SignLanguageDetection|85ecc1959db23129c02d61a19e5f0ad735e87b11|Image|grp_stills"
   "aditi_stills|Aditi-T27/ASL_NLP|07c486a1246640238aa89d3e4c389da647958c95|Image|aditi_stills"
+  # still photos of letters, MIT (a glob pathspec: the folder's name has a space)
+  "vita_stills|princeo741/ViTA|8ed094c6502fb2bb0a2f8ff7e2fb12448bcdb13f|:(glob)Version?1.0/Images/**|vita_stills"
   # webcam videos of command signs by five people, and a sign dictionary's videos; no licence:
   # held-out evaluation only
   "ksukkau|ksukkau/COMP_4989_Project|0f1620a5e4b46c08038f10139ff6c0f4e0f5e194|videos/book videos/milk videos/no videos/yes|ksukkau"
@@ -105,13 +107,14 @@ convert lim npy "$REAL/lim/Data" --vocab commands
 # a second held-out STOP signer (laptop webcam, hands often at the bottom edge; no licence)
 convert arystone npy "$REAL/arystone/MP_Data" --vocab commands
 
-# Still photos of letters (two more real fingerspellers; GPL-3.0, so held-out evaluation only):
+# Still photos of letters (three more real fingerspellers; grp1605 and Aditi-T27 are GPL-3.0, so
+# held-out evaluation only; ViTA is MIT):
 # each photo becomes a 16-frame clip of itself read by MediaPipe (tools/stills_to_clips.py,
 # about 5 minutes per set), then a folder data set of one signer.
-stills() {  # name, the letters to keep
-  local name=$1 keep=$2
+stills() {  # name, the letters to keep[, the image folder under runs/real/NAME_stills]
+  local name=$1 keep=$2 images=${3:-Image}
   if [[ -f "$DATA/${name}_letters/splits.csv" ]]; then echo "have $DATA/${name}_letters"; return; fi
-  "${PYTHON:-.venv/bin/python}" tools/stills_to_clips.py "$REAL/${name}_stills/Image" \
+  "${PYTHON:-.venv/bin/python}" tools/stills_to_clips.py "$REAL/${name}_stills/$images" \
     "$REAL/${name}_stills_lm" --only "$keep" --prefix "$name" --signvla "$S" >/dev/null
   # one signer: its splits cannot be signer-disjoint (evaluate it with --split all)
   "$S" dataset folder "$REAL/${name}_stills_lm/clips" --vocab alphabet \
@@ -122,6 +125,8 @@ stills() {  # name, the letters to keep
 # recorded later under the same keys): those four letters are left out
 stills grp A,B,C,D,E,F,G,H,I,J,K,M,O,Q,R,S,U,V,W,X,Y,Z
 stills aditi A,B,C,D,E,F,G,H,I,J,K,L,M,N,O,P,Q,R,S,T,U,V,W,X,Y,Z
+# princeo741/ViTA (MIT): 30 photos per letter of a third photo signer (docs/datasets.md)
+stills vita A,B,C,D,E,F,G,H,I,J,K,L,M,N,O,P,Q,R,S,T,U,V,W,X,Y,Z "Version 1.0/Images"
 
 # Videos of command signs (held-out evaluation only): laid out as GLOSS/SIGNER_TAKE.mp4 links so
 # the folder adapter reads a signer per file, then read by MediaPipe Hands (`signvla extract`,
