@@ -12,6 +12,7 @@ docs/datasets.md, "Real public landmark data") into ``$SIGNVLA_REAL_DATA`` (defa
     detectron/    data/ of github:Yashwanth-Karumanchi/Detectron--A-user-friendly-sign-language-translator
     claira/, arystone/  STOP signers held out from every model (1662 values)
     ksukkau_clips/  webcam videos of BOOK, MILK, NO, YES by five people (github:ksukkau/COMP_4989_Project)
+    grp_stills_lm/, aditi_stills_lm/, vita_stills_lm/  letter photos read by MediaPipe Hands
 
 ``scripts/real_data.sh`` brings all of them in at their pinned commits.
 
@@ -150,6 +151,20 @@ def test_shipped_alphabet_model_on_still_photos_of_two_more_fingerspellers(
     assert r["samples"] == photos and r["top1"] >= floor, r["top_confusions"][:5]
     z = r["ood"]["groups"]["right ABS-z"]
     assert z["clips"] >= photos // 4 and "larger in the image" in z["cause"], z
+
+
+def test_shipped_alphabet_model_on_vitas_photos(tmp_path, capsys):
+    """A fifth real fingerspeller, never trained on (ViTA, MIT: 779 webcam photos of A-Z, each a
+    16-frame clip of itself). Measured 2026-12-25 at 79.85 %: the 24 static letters 86.51 %,
+    J and Z 0 (motion letters, photographed as one held pose; docs/training.md)."""
+    root = need("vita_stills_lm/clips")
+    convert("folder", root, tmp_path / "ds", AdapterConfig(vocabulary="alphabet"))
+    r = _evaluate(tmp_path / "ds", "alphabet", capsys)
+    assert r["samples"] == 779 and r["top1"] >= 75, r["top_confusions"][:5]
+    static = [c for c in r["per_class"] if c["total"] and c["gloss"] not in ("J", "Z")]
+    assert len(static) == 24
+    right = sum(c["correct"] for c in static) / sum(c["total"] for c in static)
+    assert right >= 0.80, r["top_confusions"][:5]
 
 
 @pytest.mark.slow
