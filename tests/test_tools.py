@@ -336,3 +336,72 @@ def test_stills_to_clips_makes_a_folder_data_set_of_photos(tmp_path):
     assert main(["dataset", "folder", str(out / "clips"), "--out", str(tmp_path / "ds"),
                  "--vocab", "alphabet", "-q"]) == 0
     assert "toy_0.npz" in (tmp_path / "ds" / "splits.csv").read_text()
+
+
+def _sweep(*args: str, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(REPO / "tools" / "seed_sweep.py"), *args],
+                          capture_output=True, text=True, timeout=900, cwd=cwd)
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--recipe", "signs"], "--recipe 'signs': choose one of commands, alphabet"),
+    (["--arm", "A0"], "--arm 'A0': write NAME=DIR"),
+    (["--arm", "A0=none", "--arm", "A0=default"], "the name 'A0' is given twice"),
+    (["--seeds", "1,x"], "--seeds '1,x': write integers"),
+    (["--seeds", "1,1"], "distinct integers"),
+    (["--read", "nowhere"], "nowhere: no splits.csv there"),
+    (["--jobs", "0"], "--jobs must be >= 1, got 0"),
+])
+def test_seed_sweep_refuses_bad_arguments_before_any_run(tmp_path, args, says):
+    base = {"--recipe": "alphabet", "--arm": "A0=none", "--seeds": "0", "--read": str(tmp_path),
+            "--out": str(tmp_path / "out")}
+    (tmp_path / "splits.csv").write_text("x\n")
+    given = {args[i] for i in range(0, len(args), 2)}
+    argv = [*args] + [a for k, v in base.items() if k not in given for a in (k, v)]
+    r = _sweep(*argv)
+    assert r.returncode == 2 and says in r.stderr.strip().splitlines()[-1], r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_seed_sweep_trains_reads_and_resumes(tmp_path, capsys):
+    """Two arms x two seeds of the alphabet recipe at smoke sizes (SYNTHETIC sets stand in for
+    the real ones): every cell read, the arm's own training set marked and not read, the same
+    numbers as `signvla evaluate`, and a rerun that retrains and rereads nothing."""
+    pytest.importorskip("torch", reason="the recipes need torch (extra 'torch')")
+    sets = {}
+    for name, seed in (("train_set", 3), ("held_out", 4)):
+        sets[name] = tmp_path / name
+        r = subprocess.run([sys.executable, "-m", "signvla.cli", "synth", "--out",
+                            str(sets[name]), "--vocab", "alphabet", "--signers", "3", "--reps",
+                            "1", "--seed", str(seed), "-q"], capture_output=True, text=True,
+                           timeout=300)
+        assert r.returncode == 0, r.stderr
+    out = tmp_path / "sweep"
+    argv = ["--recipe", "alphabet", "--seeds", "0,1", "--arm", "syn=none",
+            "--arm", f"plus={sets['train_set']}", "--read", str(sets["held_out"]),
+            "--read", str(sets["train_set"]), "--out", str(out), "--jobs", "2", "--smoke",
+            "--json", str(tmp_path / "s.json")]
+    r = _sweep(*argv, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    res = json.loads((tmp_path / "s.json").read_text())
+    plus, syn = res["arms"]["plus"], res["arms"]["syn"]
+    assert plus["sets"][str(sets["train_set"])] is None and "(trained on)" in r.stdout
+    assert syn["sets"][str(sets["train_set"])] is not None
+    cell = plus["sets"][str(sets["held_out"])]
+    assert set(cell["seeds"]) == {"0", "1"} and cell["mean"] == round(
+        (cell["seeds"]["0"] + cell["seeds"]["1"]) / 2, 2)
+    assert all(0 < v <= 1 for v in syn["validation"].values())
+    from signvla.cli import main
+
+    capsys.readouterr()
+    assert main(["evaluate", "--data", str(sets["held_out"]), "--checkpoint",
+                 str(out / "plus-s1.pt"), "--split", "all", "--json", "-q"]) == 0
+    assert json.loads(capsys.readouterr().out)["top1"] == cell["seeds"]["1"]
+    # the checkpoints and reads stay: a rerun prints the same table and runs nothing
+    stamp = (out / "plus-s1.pt").stat().st_mtime_ns
+    again = _sweep(*argv, cwd=tmp_path)
+    assert again.returncode == 0 and "[sweep]" not in again.stdout, again.stdout
+    assert (out / "plus-s1.pt").stat().st_mtime_ns == stamp
+    assert json.loads((tmp_path / "s.json").read_text()) == res
+    assert r.stdout.strip().endswith(again.stdout.strip())
