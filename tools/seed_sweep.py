@@ -96,7 +96,11 @@ def read(ckpt: Path, data: str) -> dict:
                         "--checkpoint", str(ckpt), "--split", "all", "--json", "-q"],
                        capture_output=True, text=True)
     if r.returncode != 0:
-        raise RuntimeError(f"evaluate {ckpt} on {data} failed: {r.stdout.strip() or r.stderr}")
+        try:
+            why = json.loads(r.stdout)["error"]
+        except (ValueError, KeyError):
+            why = (r.stderr or r.stdout).strip()
+        raise RuntimeError(f"signvla evaluate of {ckpt} failed: {why}")
     res = json.loads(r.stdout)
     return {"top1": res["top1"], "samples": res["samples"]}
 
