@@ -85,8 +85,9 @@ def train(recipe: str, arm: str, dirs: tuple[str, ...], seed: int, out: Path, sm
     print(f"[sweep] train {arm} seed {seed}: {' '.join(cmd[3:])}", flush=True)
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0 or not ckpt.is_file():
+        last = (r.stderr or r.stdout).strip().splitlines() or ["no output"]
         raise RuntimeError(f"{arm} seed {seed}: signvla recipe failed (exit {r.returncode}): "
-                           f"{(r.stderr or r.stdout).strip().splitlines()[-1:]}")
+                           f"{last[-1]}; its work folder stays for the rerun")
     return ckpt
 
 
