@@ -127,6 +127,13 @@ stills grp A,B,C,D,E,F,G,H,I,J,K,M,O,Q,R,S,U,V,W,X,Y,Z
 stills aditi A,B,C,D,E,F,G,H,I,J,K,L,M,N,O,P,Q,R,S,T,U,V,W,X,Y,Z
 # princeo741/ViTA (MIT): 30 photos per letter of a third photo signer (docs/datasets.md)
 stills vita A,B,C,D,E,F,G,H,I,J,K,L,M,N,O,P,Q,R,S,T,U,V,W,X,Y,Z "Version 1.0/Images"
+# its 24 static letters (J and Z are photographed as one held pose, not their motion), as a
+# training set for experiments (docs/training.md, "A fifth real fingerspeller: ViTA")
+if [[ -f "$DATA/vita_static/splits.csv" ]]; then echo "have $DATA/vita_static"; else
+  "$S" dataset folder "$REAL/vita_stills_lm/clips" --vocab A,B,C,D,E,F,G,H,I,K,L,M,N,O,P,Q,R,S,T,U,V,W,X,Y \
+    --out "$DATA/vita_static" -q
+  echo "converted $DATA/vita_static"
+fi
 
 # Videos of command signs (held-out evaluation only): laid out as GLOSS/SIGNER_TAKE.mp4 links so
 # the folder adapter reads a signer per file, then read by MediaPipe Hands (`signvla extract`,
