@@ -392,6 +392,9 @@ def test_seed_sweep_trains_reads_and_resumes(tmp_path, capsys):
     assert set(cell["seeds"]) == {"0", "1"} and cell["mean"] == round(
         (cell["seeds"]["0"] + cell["seeds"]["1"]) / 2, 2)
     assert all(0 < v <= 1 for v in syn["validation"].values())
+    best = max(syn["validation"].values())
+    assert syn["validation"][str(syn["kept"])] == best
+    assert syn["kept"] == min(int(s) for s, v in syn["validation"].items() if v == best)
     from signvla.cli import main
 
     capsys.readouterr()

@@ -6,7 +6,8 @@ checkpoint against another says little about a recipe. This trains every *arm* (
 sets a recipe adds to its synthetic signing) at every seed with ``signvla recipe``, reads each
 checkpoint on held-out sets with ``signvla evaluate --split all``, and prints one table: per
 arm and set, the top-1 of each seed and their mean, and each seed's validation top-1 (what the
-recipe would choose by). A set an arm trained on is not read for that arm ("trained on").
+recipe would choose by; "kept": the seed it would keep, ties to the earlier). A set an arm
+trained on is not read for that arm ("trained on").
 
     .venv/bin/python tools/seed_sweep.py --recipe alphabet --seeds 5,6,7 \\
         --arm A0=default \\
@@ -145,18 +146,19 @@ def sweep(recipe: str, arms: dict[str, tuple[str, ...]], seeds: tuple[int, ...],
             tops = [cache[f"{arm}|{s}|{Path(d).resolve()}"]["top1"] for s in seeds]
             per[d] = {"seeds": dict(zip(seeds, tops, strict=True)),
                       "mean": round(statistics.mean(tops), 2)}
-        rows[arm] = {"real": list(dirs), "validation": val, "sets": per}
+        kept = max(seeds, key=lambda sd: (val[sd], -sd))  # what the recipe would keep
+        rows[arm] = {"real": list(dirs), "validation": val, "kept": kept, "sets": per}
     return {"recipe": recipe, "seeds": list(seeds), "sets": sets, "arms": rows}
 
 
 def table(res: dict) -> str:
     seeds = res["seeds"]
-    head = ["arm", "validation " + " / ".join(map(str, seeds))]
+    head = ["arm", "validation " + " / ".join(map(str, seeds)), "kept"]
     for d in res["sets"]:
         head += [Path(d).name, "mean"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for arm, row in res["arms"].items():
-        cells = [arm, " / ".join(f"{row['validation'][s]:.4f}" for s in seeds)]
+        cells = [arm, " / ".join(f"{row['validation'][s]:.4f}" for s in seeds), str(row["kept"])]
         for d in res["sets"]:
             cell = row["sets"][d]
             if cell is None:
