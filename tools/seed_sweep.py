@@ -68,8 +68,13 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     return seeds
 
 
-def same_set(a: str, b: str) -> bool:
-    return Path(a).resolve() == Path(b).resolve()
+def trained_on(data: str, dirs: tuple[str, ...]) -> bool:
+    """Whether an arm trained on this set (same folder, however the path is written)."""
+    return any(Path(data).resolve() == Path(d).resolve() for d in dirs)
+
+
+def read_key(arm: str, seed: int, data: str) -> str:
+    return f"{arm}|{seed}|{Path(data).resolve()}"
 
 
 def train(recipe: str, arm: str, dirs: tuple[str, ...], seed: int, out: Path, smoke: bool) -> Path:
@@ -118,9 +123,9 @@ def sweep(recipe: str, arms: dict[str, tuple[str, ...]], seeds: tuple[int, ...],
         ckpt = train(recipe, arm, arms[arm], seed, out, smoke)
         stamp = f"{ckpt.stat().st_size}-{ckpt.stat().st_mtime_ns}"  # a retrain reads again
         for d in sets:
-            if any(same_set(d, t) for t in arms[arm]):
+            if trained_on(d, arms[arm]):
                 continue
-            key = f"{arm}|{seed}|{Path(d).resolve()}"
+            key = read_key(arm, seed, d)
             with lock:
                 hit = cache.get(key)
             if hit and hit.get("stamp") == stamp:
@@ -140,10 +145,10 @@ def sweep(recipe: str, arms: dict[str, tuple[str, ...]], seeds: tuple[int, ...],
                for s in seeds}
         per = {}
         for d in sets:
-            if any(same_set(d, t) for t in dirs):
-                per[d] = None  # trained on
+            if trained_on(d, dirs):
+                per[d] = None
                 continue
-            tops = [cache[f"{arm}|{s}|{Path(d).resolve()}"]["top1"] for s in seeds]
+            tops = [cache[read_key(arm, s, d)]["top1"] for s in seeds]
             per[d] = {"seeds": dict(zip(seeds, tops, strict=True)),
                       "mean": round(statistics.mean(tops), 2)}
         kept = max(seeds, key=lambda sd: (val[sd], -sd))  # what the recipe would keep
