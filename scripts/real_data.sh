@@ -40,6 +40,11 @@ SOURCES=(
   # webcam videos of command signs by five people, and a sign dictionary's videos; no licence:
   # held-out evaluation only
   "ksukkau|ksukkau/COMP_4989_Project|0f1620a5e4b46c08038f10139ff6c0f4e0f5e194|videos/book videos/milk videos/no videos/yes|ksukkau"
+  # jaswanthguptha/signlang-project: its author's webcam letters (no licence: held-out evaluation
+  # only) and 80 Kaggle GISLR takes each of BOOK and PHONE ("callonphone"), one hand kept and
+  # resampled to 100 frames by its extract_landmarks.py: GISLR's data, CC BY 4.0 (datasets.md)
+  "jg_letters|jaswanthguptha/signlang-project|6832f2d676665e213b131bef12ec4e0d67d38e3e|:(glob)data/[A-Z]/*.npy|jg_letters"
+  "jg_gislr|jaswanthguptha/signlang-project|6832f2d676665e213b131bef12ec4e0d67d38e3e|data/book data/phone|jg_gislr"
   "signtific|aldairbalanzar/signtific.github.io|6bd57d77c7f730a6ec590ac50f0d95e5adf074dd|assets/videos/apple.mp4 assets/videos/ball.mp4 assets/videos/book.mp4 assets/videos/down.mp4 assets/videos/milk.mp4 assets/videos/phone.mp4 assets/videos/stop.mp4 assets/videos/no.mp4 assets/videos/yes.mp4|signtific"
 )
 
@@ -106,6 +111,12 @@ convert enami npy "$REAL/enami/MP_Data" --vocab commands
 convert lim npy "$REAL/lim/Data" --vocab commands
 # a second held-out STOP signer (laptop webcam, hands often at the bottom edge; no licence)
 convert arystone npy "$REAL/arystone/MP_Data" --vocab commands
+
+# a sixth fingerspeller: 100 consecutive webcam frames per letter, one file each, of a mirrored
+# picture (its collect.py flips the frame) -> clips of 16 frames (held-out evaluation only)
+convert jg_letters npy "$REAL/jg_letters/data" --vocab alphabet --mirrored --clip-frames 16
+# GISLR signers' BOOK and PHONE: each file a take (100, 63), the signing hand as a right hand
+convert gislr_words npy "$REAL/jg_gislr/data" --vocab commands
 
 # Still photos of letters (three more real fingerspellers; grp1605 and Aditi-T27 are GPL-3.0, so
 # held-out evaluation only; ViTA is MIT):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -401,6 +402,45 @@ def test_npy_flat_one_hand_frames_and_mirroring(tmp_path):
     # a selfie view of the right hand: still the right hand, x flipped back
     assert seq.present[:, 1].all() and not seq.present[:, 0].any()
     np.testing.assert_allclose(seq.landmarks[0, 1, 0, 0], 0.8, atol=1e-6)
+
+
+def test_npy_take_files_read_as_their_per_frame_folders(tmp_path):
+    """GLOSS/TAKE.npy holding a (frames, values) array is the same take as GLOSS/TAKE/N.npy;
+    a flat folder may hold takes beside single frames, which are cut into clips."""
+    rng = np.random.default_rng(3)
+    takes = {f"seq_{i}": np.concatenate(  # a moving right hand, the other hand absent
+        [np.zeros((12, 63)), (np.tile(np.linspace(0.3, 0.6, 63), (12, 1))
+                              + rng.normal(0, 0.01, (12, 63)) + 0.01 * i)], axis=1)
+        for i in range(3)}
+    for gloss in ("BOOK", "PHONE"):
+        for name, arr in takes.items():
+            (tmp_path / "takes" / gloss).mkdir(parents=True, exist_ok=True)
+            np.save(tmp_path / "takes" / gloss / f"{name}.npy", arr)
+            for t, v in enumerate(arr):
+                f = tmp_path / "frames" / gloss / name / f"{t}.npy"
+                f.parent.mkdir(parents=True, exist_ok=True)
+                np.save(f, v)
+    cfg = AdapterConfig(vocabulary="commands")
+    a = convert("npy", tmp_path / "takes", tmp_path / "a", cfg)
+    b = convert("npy", tmp_path / "frames", tmp_path / "b", cfg)
+    assert a["samples"] == b["samples"] == 6 and a["failed"] == 0
+    da, db = SignDataset.open(tmp_path / "a"), SignDataset.open(tmp_path / "b")
+    for sa, sb in zip(sorted(da.samples, key=lambda s: s.landmarks),
+                      sorted(db.samples, key=lambda s: s.landmarks), strict=True):
+        assert Path(sa.landmarks).stem == Path(sb.landmarks).stem and sa.gloss == sb.gloss
+        qa, qb = da.load(sa), db.load(sb)
+        np.testing.assert_array_equal(qa.landmarks, qb.landmarks)
+        np.testing.assert_array_equal(qa.present, qb.present)
+    # the same folder with 32 single frames beside its takes: 3 takes + 2 clips of 16
+    for i in range(32):
+        np.save(tmp_path / "takes" / "BOOK" / f"{i}.npy", takes["seq_0"][i % 12])
+    c = convert("npy", tmp_path / "takes", tmp_path / "c", cfg)
+    counts = Counter(smp.gloss for smp in SignDataset.open(tmp_path / "c").samples)
+    assert c["samples"] == 8 and counts == {"BOOK": 5, "PHONE": 3}
+    # a take's array among a take folder's per-frame files is named, not flattened
+    np.save(tmp_path / "frames" / "BOOK" / "seq_0" / "99.npy", takes["seq_0"])
+    d = convert("npy", tmp_path / "frames", tmp_path / "d", cfg)
+    assert d["failed"] == 1 and "keep takes and single frames apart" in d["failures"][0]["reason"]
 
 
 def _write_ranged_corpus(root: Path, takes: int) -> None:

@@ -13,6 +13,8 @@ docs/datasets.md, "Real public landmark data") into ``$SIGNVLA_REAL_DATA`` (defa
     claira/, arystone/  STOP signers held out from every model (1662 values)
     ksukkau_clips/  webcam videos of BOOK, MILK, NO, YES by five people (github:ksukkau/COMP_4989_Project)
     grp_stills_lm/, aditi_stills_lm/, vita_stills_lm/  letter photos read by MediaPipe Hands
+    jg_letters/, jg_gislr/  github:jaswanthguptha/signlang-project's webcam letters (63-value
+                  frames) and GISLR takes of BOOK and PHONE ((100, 63) arrays, one file each)
 
 ``scripts/real_data.sh`` brings all of them in at their pinned commits.
 
@@ -165,6 +167,40 @@ def test_shipped_alphabet_model_on_vitas_photos(tmp_path, capsys):
     assert len(static) == 24
     right = sum(c["correct"] for c in static) / sum(c["total"] for c in static)
     assert right >= 0.80, r["top_confusions"][:5]
+
+
+def test_shipped_alphabet_model_on_a_sixth_fingerspellers_webcam_frames(tmp_path, capsys):
+    """A sixth real fingerspeller, never trained on (jaswanthguptha's own webcam, no licence):
+    100 consecutive frames per letter of a mirrored picture, cut into 153 clips of 16.
+    Measured 2026-12-25 at 65.36 %: S, U, G, B, C and P never (as M, R, Q, IDLE, Q, X/Z), the
+    photo signers' confusions; read un-mirrored as a left hand 66.01 % (docs/training.md)."""
+    root = need("jg_letters") / "data"
+    rep = convert("npy", root, tmp_path / "ds",
+                  AdapterConfig(vocabulary="alphabet", mirrored=True, clip_frames=16))
+    assert rep["samples"] == 153 and rep["layouts"] == {"npy-mediapipe-vectors-one-hand": 153}
+    r = _evaluate(tmp_path / "ds", "alphabet", capsys)
+    assert r["top1"] >= 60, r["top_confusions"][:5]
+
+
+def test_gislr_takes_one_file_each(tmp_path):
+    """GISLR's BOOK and PHONE as jaswanthguptha's extract_landmarks.py saved them: one (100, 63)
+    array per take, the signing hand turned into a right hand. Each file is one clip of 100
+    frames, in the right-hand slot, and the hand is a right hand by its shape (the palm's
+    normal against the fingers' curl, as the held-out right hands of Detectron read)."""
+    root = need("jg_gislr") / "data"
+    rep = convert("npy", root, tmp_path / "ds", AdapterConfig(vocabulary="commands"))
+    assert rep["samples"] == 160 and rep["failed"] == 0
+    ds = SignDataset.open(tmp_path / "ds")
+    assert sorted({s.gloss for s in ds.samples}) == ["BOOK", "PHONE"]
+    curl = []
+    for smp in ds.samples:
+        seq = ds.load(smp)
+        assert len(seq) == 100 and seq.present[:, 1].all() and not seq.present[:, 0].any()
+        h = seq.landmarks[:, 1].astype(np.float64)
+        normal = np.cross(h[:, 9] - h[:, 0], h[:, 5] - h[:, 17])
+        tips = (h[:, [8, 12, 16, 20]] - h[:, [5, 9, 13, 17]]).mean(axis=1)
+        curl.append(np.sign(np.einsum("ti,ti->t", tips, normal)).mean())
+    assert np.mean(np.array(curl) < 0) > 0.8  # a left hand's curl is positive
 
 
 @pytest.mark.slow

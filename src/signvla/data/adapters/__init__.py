@@ -21,7 +21,7 @@ ADAPTERS: dict[str, tuple[str, str]] = {
     "folder": ("signvla.data.adapters.folder", "a folder of GLOSS/clip.mp4 or a flat folder of "
                "GLOSS_*.mp4 / *_GLOSS.mp4 clips"),
     "npy": ("signvla.data.adapters.npy", "per-frame MediaPipe vectors GLOSS/SEQ/FRAME.npy "
-            "(1662, 258, 170, 126 or 63 values)"),
+            "or whole takes GLOSS/TAKE.npy (1662, 258, 170, 126 or 63 values)"),
 }
 
 # Split handling when the user does not choose: keep corpora's signer-disjoint splits (ASL

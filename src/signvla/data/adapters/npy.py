@@ -1,8 +1,10 @@
 """Per-frame ``.npy`` landmark vectors, the layout of the common MediaPipe tutorials.
 
-``ROOT/GLOSS/SEQ/FRAME.npy`` (one sequence per SEQ folder, frames in natural order), or
+``ROOT/GLOSS/SEQ/FRAME.npy`` (one sequence per SEQ folder, frames in natural order),
 ``ROOT/GLOSS/FRAME.npy`` (a flat folder of single frames, cut into clips of ``clip_frames``
-consecutive frames). Each file is one frame's vector, MediaPipe image coordinates:
+consecutive frames), or ``ROOT/GLOSS/TAKE.npy`` (each file one take's ``(frames, values)``
+array, as ``np.save(take)`` writes it; a flat folder may hold both kinds). Each frame is one
+vector, MediaPipe image coordinates:
 
 ===========  =================================================================================
 values       layout
@@ -95,13 +97,19 @@ def implausible_frames(hands: np.ndarray) -> int:
 
 def read_npy_clip(files: list[Path], hand: str = "right", mirrored: bool = False,
                   fps: float = 30.0, meta: dict | None = None) -> tuple[LandmarkSequence, int]:
-    """One sequence of per-frame vector files; (sequence, implausible frame count)."""
+    """One sequence: per-frame vector files, or one file holding a take's ``(frames, values)``
+    array; (sequence, implausible frame count)."""
     vecs = []
     for f in files:
         try:
             v = np.load(f, allow_pickle=False)
         except (OSError, ValueError, EOFError) as exc:  # EOFError: an empty file
             raise InputError(f"cannot read {f}: {exc}") from None
+        if v.ndim == 2 and len(files) == 1:  # a whole take in one file
+            return frames_to_sequence(v, str(f), hand, mirrored, fps, meta)
+        if v.ndim == 2:
+            raise InputError(f"{f} holds a whole take {tuple(v.shape)} among per-frame files "
+                             f"of {f.parent}; keep takes and single frames apart")
         vecs.append(np.asarray(v, np.float64).reshape(-1))
     if not vecs:
         raise InputError("no frames")
@@ -154,13 +162,25 @@ def take_files(folder: Path) -> list[Path]:
                   key=_natural)  # hidden: temporaries, macOS ._ files
 
 
+def _is_take(p: Path) -> bool:
+    """Whether a flat folder's file holds a whole take (2-D) rather than one frame; only the
+    header is read. An unreadable file counts as a frame, so read_npy_clip names it."""
+    try:
+        return np.load(p, mmap_mode="r", allow_pickle=False).ndim == 2
+    except (OSError, ValueError, EOFError):
+        return False
+
+
 def _clips(gloss_dir: Path, clip_frames: int) -> list[tuple[str, list[Path]]]:
     seq_dirs = sorted((d for d in gloss_dir.iterdir() if d.is_dir()), key=_natural)
     if seq_dirs:
         return [(d.name, take_files(d)) for d in seq_dirs]
     flat = sorted((p for p in gloss_dir.glob("*.npy") if not p.name.startswith(".")), key=_natural)
-    return [(f"{i // clip_frames:04d}", flat[i:i + clip_frames])
-            for i in range(0, len(flat) - clip_frames + 1, clip_frames)]
+    takes = {p for p in flat if _is_take(p)}
+    frames = [p for p in flat if p not in takes]
+    return [(p.stem, [p]) for p in flat if p in takes] + [
+        (f"{i // clip_frames:04d}", frames[i:i + clip_frames])
+        for i in range(0, len(frames) - clip_frames + 1, clip_frames)]
 
 
 def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:
