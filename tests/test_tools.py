@@ -408,3 +408,88 @@ def test_seed_sweep_trains_reads_and_resumes(tmp_path, capsys):
     assert (out / "plus-s1.pt").stat().st_mtime_ns == stamp
     assert json.loads((tmp_path / "s.json").read_text()) == res
     assert r.stdout.strip().endswith(again.stdout.strip())
+
+
+def _tiny_set(root: Path, clips: int = 4) -> None:
+    """A converted data set of ``clips`` one-hand clips (5 frames, the right hand only)."""
+    import numpy as np
+
+    from signvla.data.dataset import Sample, write_splits
+    from signvla.landmarks.sequence import LandmarkSequence
+
+    rng = np.random.default_rng(0)
+    samples = []
+    for i in range(clips):
+        lm = np.zeros((5, 2, 21, 3), np.float32)
+        lm[:, 1, :, :2] = 0.4 + 0.2 * rng.random((5, 21, 2))
+        lm[:, 1, :, 2] = 0.05 * rng.standard_normal((5, 21))
+        lm[:, 1, 0, 2] = 0.0  # wrist-relative z
+        present = np.zeros((5, 2), bool)
+        present[:, 1] = True
+        rel = f"landmarks/c{i}.npz"
+        LandmarkSequence(lm, present, image_size=(640, 480)).save(root / rel)
+        samples.append(Sample(participant=f"s{i % 3}", video="", gloss="A",
+                              split=("train", "val", "test")[i % 3], landmarks=rel))
+    write_splits(root, samples)
+
+
+def _transform(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(REPO / "tools" / "transform_set.py"), *args],
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_transform_set_scales_z_and_rolls_hands_exactly(tmp_path):
+    import numpy as np
+
+    from signvla.data.dataset import SignDataset
+
+    _tiny_set(tmp_path / "src")
+    assert _transform(str(tmp_path / "src"), str(tmp_path / "z"), "--z-scale", "2,2").returncode == 0
+    assert _transform(str(tmp_path / "src"), str(tmp_path / "r"), "--roll", "40").returncode == 0
+    src, z, r = (SignDataset.open(tmp_path / n) for n in ("src", "z", "r"))
+    assert [s.landmarks for s in z.samples] == [s.landmarks for s in src.samples]
+    assert [s.split for s in r.samples] == [s.split for s in src.samples]  # same splits
+    angles = set()
+    for a, b, c in zip(src.samples, z.samples, r.samples, strict=True):
+        sa, sz, sr = src.load(a), z.load(b), r.load(c)
+        h, hz, hr = (q.landmarks[:, 1].astype(np.float64) for q in (sa, sz, sr))
+        np.testing.assert_allclose(hz[..., :2], h[..., :2], atol=1e-7)  # x, y untouched
+        np.testing.assert_allclose(hz[..., 2] - hz[:, :1, 2], 2 * (h[..., 2] - h[:, :1, 2]),
+                                   atol=1e-6)
+        np.testing.assert_allclose(hr[..., 2], h[..., 2], atol=1e-7)  # roll keeps z
+        unit = np.array([sa.aspect, 1.0])  # x and y in the same unit
+        # a rigid turn in the aspect-corrected frame: every distance kept, the angle in range
+        np.testing.assert_allclose(np.linalg.norm((hr[:, 8, :2] - hr[:, 0, :2]) * unit, axis=-1),
+                                   np.linalg.norm((h[:, 8, :2] - h[:, 0, :2]) * unit, axis=-1),
+                                   atol=1e-5)
+        deg = sr.meta["transform"]["roll_deg"]
+        assert -40 <= deg <= 40 and not sa.present[:, 0].any() and not sr.present[:, 0].any()
+        angles.add(round(deg, 3))
+    assert len(angles) == 4  # one angle per clip
+    again = _transform(str(tmp_path / "src"), str(tmp_path / "r2"), "--roll", "40")
+    assert again.returncode == 0
+    for smp in r.samples:  # seeded per clip: the same copy twice
+        np.testing.assert_array_equal(np.load(tmp_path / "r" / smp.landmarks)["landmarks"],
+                                      np.load(tmp_path / "r2" / smp.landmarks)["landmarks"])
+
+
+@pytest.mark.parametrize("args, says", [
+    ([], "nothing to change"),
+    (["--z-scale", "3,1"], "need 0 < LO <= HI"),
+    (["--z-scale", "2"], "write LO,HI"),
+    (["--roll", "200"], "need 0 <= DEG <= 180"),
+])
+def test_transform_set_refuses_bad_arguments(tmp_path, args, says):
+    _tiny_set(tmp_path / "src", clips=1)
+    r = _transform(str(tmp_path / "src"), str(tmp_path / "out"), *args)
+    assert r.returncode == 2 and says in r.stderr.strip().splitlines()[-1], r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_transform_set_refuses_a_folder_that_is_there_or_not_a_data_set(tmp_path):
+    _tiny_set(tmp_path / "src", clips=1)
+    (tmp_path / "out").mkdir()
+    r = _transform(str(tmp_path / "src"), str(tmp_path / "out"), "--roll", "10")
+    assert r.returncode == 2 and "already exists" in r.stderr
+    r = _transform(str(tmp_path), str(tmp_path / "new"), "--roll", "10")
+    assert r.returncode == 2 and "no splits.csv" in r.stderr and not (tmp_path / "new").exists()
