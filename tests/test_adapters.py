@@ -437,6 +437,17 @@ def test_npy_take_files_read_as_their_per_frame_folders(tmp_path):
     c = convert("npy", tmp_path / "takes", tmp_path / "c", cfg)
     counts = Counter(smp.gloss for smp in SignDataset.open(tmp_path / "c").samples)
     assert c["samples"] == 8 and counts == {"BOOK": 5, "PHONE": 3}
+    # the same takes saved as (frames, 42, 3) points read the same
+    for gloss in ("BOOK", "PHONE"):
+        for name, arr in takes.items():
+            (tmp_path / "points" / gloss).mkdir(parents=True, exist_ok=True)
+            np.save(tmp_path / "points" / gloss / f"{name}.npy", arr.reshape(len(arr), 42, 3))
+    e = convert("npy", tmp_path / "points", tmp_path / "e", cfg)
+    de = SignDataset.open(tmp_path / "e")
+    assert e["samples"] == 6
+    for se in de.samples:
+        sa = next(x for x in da.samples if x.landmarks == se.landmarks)
+        np.testing.assert_array_equal(de.load(se).landmarks, da.load(sa).landmarks)
     # a take's array among a take folder's per-frame files is named, not flattened
     np.save(tmp_path / "frames" / "BOOK" / "seq_0" / "99.npy", takes["seq_0"])
     d = convert("npy", tmp_path / "frames", tmp_path / "d", cfg)

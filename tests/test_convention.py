@@ -252,7 +252,8 @@ def test_recognize_reads_pose_and_mirrors_landmark_files(tmp_path, capsys):
 
 def test_recognize_reads_every_landmark_file_a_user_has_alike(tmp_path, capsys):
     """One sign as each landmark input ``signvla recognize`` takes (our .npz, a .pose, a GISLR
-    .parquet, a tutorial take folder, its frames stacked in one .npy array, a batch of one):
+    .parquet, a tutorial take folder, its frames stacked in one .npy array, a batch of one, its
+    hands as (frames, 42, 3) points):
     the same answer from each; a single frame's .npy and a wrong width are refused by name."""
     import json
 
@@ -268,11 +269,13 @@ def test_recognize_reads_every_landmark_file_a_user_has_alike(tmp_path, capsys):
         np.save(take / f"{t}.npy", v)
     np.save(tmp_path / "take.npy", frames)
     np.save(tmp_path / "batch.npy", frames[None])
+    np.save(tmp_path / "points.npy", npy_take(seq, 126).reshape(len(frames), 42, 3))
     seq.save(tmp_path / "yes.npz")
     write_pose(seq, tmp_path / "yes.pose")
     write_parquet(seq, tmp_path / "yes.parquet")
     got = {}
-    for name in ("yes.npz", "yes.pose", "yes.parquet", "MP_Data/yes/0", "take.npy", "batch.npy"):
+    for name in ("yes.npz", "yes.pose", "yes.parquet", "MP_Data/yes/0", "take.npy", "batch.npy",
+                 "points.npy"):
         assert main(["recognize", str(tmp_path / name), "--json"]) == 0, name
         got[name] = json.loads(capsys.readouterr().out)
     assert {o["gloss"] for o in got.values()} == {"YES"}, got

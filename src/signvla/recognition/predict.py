@@ -304,9 +304,10 @@ def load_clip(path: str | os.PathLike, extractor: str = "hands",
 
 
 def _npy_clip(p: Path, mirrored: bool, hand: str) -> LandmarkSequence:
-    """One ``.npy`` file: a take's (frames, values) array; a single frame's vector is refused
-    with a pointer to its take folder (a sign is a movement, not one frame)."""
-    from signvla.data.adapters.npy import LAYOUTS, frames_to_sequence
+    """One ``.npy`` file: a take's array (:func:`~signvla.data.adapters.npy.as_take`); a single
+    frame's vector is refused with a pointer to its take folder (a sign is a movement, not one
+    frame)."""
+    from signvla.data.adapters.npy import LAYOUTS, as_take, frames_to_sequence
 
     try:
         arr = np.load(p, allow_pickle=False)
@@ -315,9 +316,7 @@ def _npy_clip(p: Path, mirrored: bool, hand: str) -> LandmarkSequence:
     if arr.ndim == 1 and arr.size in LAYOUTS:
         raise InputError(f"{p} is one frame's vector ({arr.size} values); pass its take folder "
                          f"({p.parent}), which holds the take's frames")
-    if arr.ndim == 3 and arr.shape[0] == 1:  # a batch of one take, as tutorials predict on
-        arr = arr[0]
-    return frames_to_sequence(arr, str(p), hand, mirrored)[0]
+    return frames_to_sequence(as_take(arr), str(p), hand, mirrored)[0]
 
 
 __all__ = ["DEFAULT_CHECKPOINT", "EMBEDDED", "MIX_FORMAT", "checkpoint_help", "checkpoint_vocab",

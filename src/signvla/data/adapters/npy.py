@@ -3,7 +3,8 @@
 ``ROOT/GLOSS/SEQ/FRAME.npy`` (one sequence per SEQ folder, frames in natural order),
 ``ROOT/GLOSS/FRAME.npy`` (a flat folder of single frames, cut into clips of ``clip_frames``
 consecutive frames), or ``ROOT/GLOSS/TAKE.npy`` (each file one take's ``(frames, values)``
-array, as ``np.save(take)`` writes it; a flat folder may hold both kinds). Each frame is one
+array, as ``np.save(take)`` writes it, or ``(frames, 21, 3)`` points; a flat folder may hold
+both kinds). Each frame is one
 vector, MediaPipe image coordinates:
 
 ===========  =================================================================================
@@ -105,9 +106,9 @@ def read_npy_clip(files: list[Path], hand: str = "right", mirrored: bool = False
             v = np.load(f, allow_pickle=False)
         except (OSError, ValueError, EOFError) as exc:  # EOFError: an empty file
             raise InputError(f"cannot read {f}: {exc}") from None
-        if v.ndim == 2 and len(files) == 1:  # a whole take in one file
-            return frames_to_sequence(v, str(f), hand, mirrored, fps, meta)
-        if v.ndim == 2:
+        if v.ndim >= 2 and len(files) == 1:  # a whole take in one file
+            return frames_to_sequence(as_take(v), str(f), hand, mirrored, fps, meta)
+        if v.ndim >= 2:
             raise InputError(f"{f} holds a whole take {tuple(v.shape)} among per-frame files "
                              f"of {f.parent}; keep takes and single frames apart")
         vecs.append(np.asarray(v, np.float64).reshape(-1))
@@ -117,6 +118,19 @@ def read_npy_clip(files: list[Path], hand: str = "right", mirrored: bool = False
         raise InputError(f"frames of different lengths {sorted({v.size for v in vecs})} "
                          f"in {files[0].parent}")
     return frames_to_sequence(np.stack(vecs), str(files[0].parent), hand, mirrored, fps, meta)
+
+
+def as_take(arr: np.ndarray) -> np.ndarray:
+    """A whole take's array as ``(frames, values)``: ``(T, D)`` as it is; a batch of one take
+    ``(1, T, D)``, as the tutorials' predict calls hold it; points ``(T, 21, 3)``,
+    ``(T, 2, 21, 3)`` and the like, flattened per frame. :func:`frames_to_sequence` then
+    checks that the values per frame are a layout's."""
+    a = np.asarray(arr)
+    if a.ndim == 3 and a.shape[0] == 1 and a.shape[2] in LAYOUTS:
+        return a[0]
+    if a.ndim >= 3 and a.shape[-1] == 3 and int(np.prod(a.shape[1:])) in LAYOUTS:
+        return a.reshape(len(a), -1)
+    return a  # anything else is named by its shape
 
 
 def frames_to_sequence(frames: np.ndarray, source: str, hand: str = "right",
@@ -166,7 +180,7 @@ def _is_take(p: Path) -> bool:
     """Whether a flat folder's file holds a whole take (2-D) rather than one frame; only the
     header is read. An unreadable file counts as a frame, so read_npy_clip names it."""
     try:
-        return np.load(p, mmap_mode="r", allow_pickle=False).ndim == 2
+        return np.load(p, mmap_mode="r", allow_pickle=False).ndim >= 2
     except (OSError, ValueError, EOFError):
         return False
 
@@ -248,4 +262,4 @@ def convert(root: Path, out: Path, config: AdapterConfig) -> dict[str, Any]:
     return rep
 
 
-__all__ = ["LAYOUTS", "convert", "implausible_frames", "read_npy_clip", "split_vector"]
+__all__ = ["LAYOUTS", "as_take", "convert", "implausible_frames", "read_npy_clip", "split_vector"]
