@@ -759,13 +759,15 @@ def test_sign_a_command_through_the_page(served, chromium_path, clip, offline_re
             assert st["instructionState"] == "running"
             assert _subsequence(["PICK", "BUTTER", "BASKET", "YES"], st["glosses"]), st["glosses"]
             assert "Robot now: " + INSTRUCTION in st["log"]  # the ARIA log announced it
-            # The robot acts on it and its camera is on the page.
+            # The robot acts on it and its camera is on the page. The camera frame comes as
+            # its own binary message and decodes asynchronously, so it may show a moment after
+            # the state says "acting": both are waited for, under one deadline.
             end = time.monotonic() + 30
-            while "acting" not in st["robot"] and "task done" not in st["robot"]:
-                assert time.monotonic() < end, st["robot"]
+            while ("acting" not in st["robot"] and "task done" not in st["robot"]
+                   or st["robotImg"] == 0):
+                assert time.monotonic() < end, (st["robot"], st["robotImg"])
                 time.sleep(0.5)
                 st = _page_state(page)
-            assert st["robotImg"] > 0
             page.screenshot(path=str(ARTIFACTS / "sign_command_acting.png"), full_page=True)
         finally:
             ctx.close()
