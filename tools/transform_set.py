@@ -100,7 +100,6 @@ def main(argv: list[str] | None = None) -> int:
     ds = SignDataset.open(args.src)
     tmp = args.out.with_name(f".{args.out.name}.tmp")
     shutil.rmtree(tmp, ignore_errors=True)
-    drawn_all = []
     for smp in ds.samples:
         seq = ds.load(smp)
         rng = np.random.default_rng(zlib.crc32(smp.landmarks.encode()) + args.seed)
@@ -108,10 +107,9 @@ def main(argv: list[str] | None = None) -> int:
                                          args.z_scale, args.roll)
         seq.meta = {**seq.meta, "transform": drawn}
         seq.save(tmp / smp.landmarks)
-        drawn_all.append(drawn)
     shutil.copy(args.src / "splits.csv", tmp / "splits.csv")
     tmp.rename(args.out)
-    summary = {"src": str(args.src), "out": str(args.out), "clips": len(drawn_all),
+    summary = {"src": str(args.src), "out": str(args.out), "clips": len(ds.samples),
                "z_scale": args.z_scale, "roll": args.roll, "seed": args.seed}
     print(json.dumps(summary))
     return 0

@@ -4,8 +4,7 @@
 ``ROOT/GLOSS/FRAME.npy`` (a flat folder of single frames, cut into clips of ``clip_frames``
 consecutive frames), or ``ROOT/GLOSS/TAKE.npy`` (each file one take's ``(frames, values)``
 array, as ``np.save(take)`` writes it, or ``(frames, 21, 3)`` points; a flat folder may hold
-both kinds). Each frame is one
-vector, MediaPipe image coordinates:
+both kinds). Each frame is one vector, MediaPipe image coordinates:
 
 ===========  =================================================================================
 values       layout
@@ -177,8 +176,9 @@ def take_files(folder: Path) -> list[Path]:
 
 
 def _is_take(p: Path) -> bool:
-    """Whether a flat folder's file holds a whole take (2-D) rather than one frame; only the
-    header is read. An unreadable file counts as a frame, so read_npy_clip names it."""
+    """Whether a flat folder's file holds a whole take (an array of 2 or more dimensions)
+    rather than one frame; only the header is read. An unreadable file counts as a frame, so
+    read_npy_clip names it."""
     try:
         return np.load(p, mmap_mode="r", allow_pickle=False).ndim >= 2
     except (OSError, ValueError, EOFError):
