@@ -507,7 +507,7 @@ def test_npy_bad_layout_is_named(tmp_path):
     f = tmp_path / "r" / "hello" / "0" / "0.npy"
     f.parent.mkdir(parents=True)
     np.save(f, np.ones(99))
-    with pytest.raises(InputError, match="no clips left"):
+    with pytest.raises(InputError, match=r"no clip could be read \(1 failed; the first: .*99 values"):
         convert("npy", tmp_path / "r", tmp_path / "ds", AdapterConfig(vocabulary="all"))
     from signvla.data.adapters.npy import read_npy_clip
 

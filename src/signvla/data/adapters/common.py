@@ -330,6 +330,12 @@ def finish(kind: str, root: Path, out: Path, samples: list[Sample], mapper: Glos
             raise InputError(f"{kind} at {root}: none of the {missing} clips' video files were "
                              f"found (e.g. {', '.join(map(str, (extra or {}).get('missing_video_examples', [])[:3]))}); "
                              f"put the videos where the corpus lists them")
+        failed = (extra or {}).get("failures") or []
+        if failed:  # clips of the vocabulary were there; none could be read
+            first = failed[0]
+            n = (extra or {}).get("failed", len(failed))
+            raise InputError(f"{kind} at {root}: no clip could be read ({n} failed; the first: "
+                             f"{first['reason']})")
         raise InputError(f"{kind} at {root}: no clips left after filtering to vocabulary "
                          f"{config.vocabulary!r} ({mapper.report()['dropped_rows_not_in_vocabulary']} "
                          f"rows dropped); try --vocab all or a --gloss-map")
