@@ -325,17 +325,17 @@ def finish(kind: str, root: Path, out: Path, samples: list[Sample], mapper: Glos
     """Apply splits, give sizeless landmark files a frame size (``config.image_size``), write
     splits.csv, and report."""
     if not samples:
-        missing = (extra or {}).get("missing_videos", 0)
+        why = extra or {}
+        missing = why.get("missing_videos", 0)
         if missing:  # the rows were there; their video files were not
             raise InputError(f"{kind} at {root}: none of the {missing} clips' video files were "
-                             f"found (e.g. {', '.join(map(str, (extra or {}).get('missing_video_examples', [])[:3]))}); "
+                             f"found (e.g. {', '.join(map(str, why.get('missing_video_examples', [])[:3]))}); "
                              f"put the videos where the corpus lists them")
-        failed = (extra or {}).get("failures") or []
+        failed = why.get("failures") or []
         if failed:  # clips of the vocabulary were there; none could be read
-            first = failed[0]
-            n = (extra or {}).get("failed", len(failed))
-            raise InputError(f"{kind} at {root}: no clip could be read ({n} failed; the first: "
-                             f"{first['reason']})")
+            raise InputError(f"{kind} at {root}: no clip could be read "
+                             f"({why.get('failed', len(failed))} failed; the first: "
+                             f"{failed[0]['reason']})")
         raise InputError(f"{kind} at {root}: no clips left after filtering to vocabulary "
                          f"{config.vocabulary!r} ({mapper.report()['dropped_rows_not_in_vocabulary']} "
                          f"rows dropped); try --vocab all or a --gloss-map")
